@@ -31,13 +31,13 @@ import time
 import numpy as np
 
 from autopilot.formation_core import FormationNodeCore
-from autopilot.messages import (MODE_BASELINE, MODE_L1, PREFIX, VERSION, Estimate, L1Share, Reference, Setpoint,
-                                key)
-from autopilot.zenoh_link import ROLE_FORMATION_1, ROLE_FORMATION_2, Inbox, ZenohLink
+from autopilot.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
+from autopilot.zenoh_link import (ROLE_FORMATION_1, ROLE_FORMATION_2, SPIN_S, Inbox, ZenohLink, declare_alive,
+                                  wait_alive)
 
 PERIOD_USEC = 10_000  # formation period T_s = 0.01 s (SPEC-NOTES §8)
-SHARE_POLL_S = 0.0005  # s, node 2 looks for node 1's setpoint this often while the share is not there
 RESEND_S = 0.1  # s (wall) without the next step's data: publish this node's last outputs again
+NODE_SPIN_S = 0.0  # s, default polling of a wait: data comes ~5 inner steps after the last outputs (block)
 
 
 class Stopped(Exception):
@@ -58,57 +58,7 @@ def warm_up(agent: int, controller: str, values: dict, unmatched: str) -> None:
     scratch.step(0.01, s1, s2, ref, np.zeros(3), None, share=np.zeros(3) if agent == 2 else None)
 
 
-def alive_key(namespace: str, name: str) -> str:
-    """Liveliness token key of process ``name`` (autopilot1/2, formation1/2) of a run:
-    ``slung/v1/<namespace>/alive/<name>`` (next to messages.key's topics)."""
-    return f"{PREFIX}/v{VERSION}/{namespace}/alive/{name}"
-
-
-def declare_alive(link: ZenohLink, name: str):
-    """Declare this process's liveliness token (after its subscribers: peers that see the token
-    have its subscriptions too). Keep the returned token alive."""
-    return link.session.liveliness().declare_token(alive_key(link.namespace, name))
-
-
-def wait_alive(link: ZenohLink, names, timeout_s: float) -> list[str]:
-    """Wait until the processes ``names`` answer a liveliness query; returns those still missing.
-
-    An answer to OUR query means both directions work: the peer received the query, sent after
-    our subscriber declarations on the same link, so it knows where to send to us, and its own
-    declarations preceded its token. The mesh is up before the lockstep's first step, so no
-    step-0 sample is lost to Zenoh discovery (which otherwise makes the first setpoint time out
-    and the run differ from ``slung run``)."""
-    missing = set(names)
-    deadline = time.monotonic() + timeout_s
-    while missing:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            break
-        for reply in link.session.liveliness().get(alive_key(link.namespace, "*"), timeout=min(1.0, left)):
-            if reply.ok is not None:
-                missing.discard(str(reply.ok.key_expr).rsplit("/", 1)[-1])
-        if missing:
-            time.sleep(min(0.02, max(0.0, deadline - time.monotonic())))
-    return sorted(missing)
-
-
-def ordered_inboxes(link: ZenohLink, topics, tag: str):
-    """Inboxes for ``topics`` [(topic, agent, decode)] fed by ONE subscriber, so samples arrive
-    in the order one publisher sent them (zenoh-python runs separate subscribers' callbacks on
-    separate threads: two subscribers may see two keys out of order). Returns the inboxes and
-    the subscriber (keep it alive)."""
-    boxes = {key(link.namespace, t, a): Inbox(key(link.namespace, t, a), dec, log_prefix=tag) for t, a, dec in topics}
-
-    def dispatch(sample):
-        box = boxes.get(str(sample.key_expr))
-        if box is not None:
-            box._on_sample(sample)
-
-    sub = link.session.declare_subscriber(f"{PREFIX}/v{VERSION}/{link.namespace}/*/*", dispatch)
-    return (*boxes.values(), sub)
-
-
-def wait_or_resend(box, stamp: int, timeout_s: float, resend):
+def wait_or_resend(box, stamp: int, timeout_s: float, resend, spin_s: float = SPIN_S):
     """``box.wait(stamp, timeout_s)`` in slices of RESEND_S, calling ``resend()`` between them.
 
     Lockstep makes a lost sample a stall: nobody moves on until it is there. The node's outputs
@@ -118,25 +68,20 @@ def wait_or_resend(box, stamp: int, timeout_s: float, resend):
     deadline = time.monotonic() + timeout_s
     while True:
         left = deadline - time.monotonic()
-        msg = box.wait(stamp, max(0.0, min(RESEND_S, left)))
+        msg = box.wait(stamp, max(0.0, min(RESEND_S, left)), spin_s)
         if msg is not None or left <= RESEND_S:
             return msg
         resend()
 
 
-def wait_share(share_box, setpoint_1_box, stamp: int, timeout_s: float):
+def wait_share(share_box: Inbox, setpoint_1_box: Inbox, stamp: int, timeout_s: float, spin_s: float = SPIN_S):
     """Node 2: the L1Share stamped ``stamp``, or None when it is missing: node 1's Setpoint of the
-    same stamp came without it (the share precedes it on node 1's session), or neither came
-    within ``timeout_s`` s of wall time. The normal path wakes on the share's arrival."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        msg = share_box.wait(stamp, SHARE_POLL_S)
-        if msg is not None:
-            return msg
-        if setpoint_1_box.wait(stamp, 0.0) is not None:
-            return share_box.wait(stamp, 0.0)  # in order: had it been sent, it would be here
-        if time.monotonic() >= deadline:
-            return None
+    same stamp came without it (both boxes share one channel and the share precedes the setpoint
+    on node 1's session, so the share would be there), or neither came within ``timeout_s`` s of
+    wall time. The normal path returns as the share arrives."""
+    share_box.channel.wait_until(lambda: share_box.has(stamp) or setpoint_1_box.has(stamp), timeout_s, spin_s)
+    setpoint_1_box.take(stamp)
+    return share_box.take(stamp)
 
 
 def _sample(e: Estimate) -> dict:
@@ -157,6 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="s of wall time to wait for estimates/reference before saying so")
     ap.add_argument("--share-timeout", type=float, default=0.2,
                     help="s of wall time node 2 waits for the L1 share before flying the baseline")
+    ap.add_argument("--spin-us", type=float, default=NODE_SPIN_S * 1e6,
+                    help="us a wait for Zenoh data polls (yielding the CPU) before it naps "
+                         f"(default {NODE_SPIN_S * 1e6:g}; 0: nap at once)")
     ap.add_argument("--unmatched", choices=("dynamic", "static", "off"), default="dynamic")
     ap.add_argument("--drop-share-window", type=float, nargs=2, default=None, metavar=("START", "END"),
                     help="node 1 only, fault injection: withhold the L1 share for START <= t < END [s sim time]")
@@ -171,6 +119,9 @@ def main(argv=None) -> int:
         if a.agent != 1 or not 0.0 <= lo < hi:
             ap.error(f"--drop-share-window {lo:g} {hi:g}: node 1 only, with 0 <= START < END [s]")
     drop_us = None if a.drop_share_window is None else tuple(round(x * 1e6) for x in a.drop_share_window)
+    if not 0.0 <= a.spin_us <= 1e5:
+        ap.error(f"--spin-us {a.spin_us:g}: allowed 0 .. 100000 us")
+    spin_s = a.spin_us * 1e-6
     expect_share = a.agent == 2 and a.controller == "l1"
     tag = f"[formation {a.agent}]"
     values = {"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]}
@@ -180,10 +131,9 @@ def main(argv=None) -> int:
                      a.zenoh_base_port, a.zenoh_router, log_prefix=tag)
     est = [link.inbox("estimate", i, Estimate.decode) for i in (1, 2)]
     ref_box = link.inbox("reference", None, Reference.decode)
-    share_box = sp1_box = ordered_sub = None
+    share_box = sp1_box = None
     if expect_share:
-        share_box, sp1_box, ordered_sub = ordered_inboxes(link, [("l1_share", 2, L1Share.decode),
-                                                                 ("setpoint", 1, Setpoint.decode)], tag)
+        share_box, sp1_box = link.ordered_inboxes([("l1_share", 2, L1Share.decode), ("setpoint", 1, Setpoint.decode)])
     alive_token = declare_alive(link, f"formation{a.agent}")  # noqa: F841 (kept for the process's life)
     other = f"formation{3 - a.agent}"
     missing = wait_alive(link, [other], a.data_timeout)
@@ -218,9 +168,9 @@ def main(argv=None) -> int:
     seq = 0
     try:
         while not stop["flag"]:
-            e1 = wait_or_resend(est[0], stamp, a.data_timeout, resend)
-            e2 = wait_or_resend(est[1], stamp, a.data_timeout, resend) if e1 is not None else None
-            ref = wait_or_resend(ref_box, stamp, a.data_timeout, resend) if e2 is not None else None
+            e1 = wait_or_resend(est[0], stamp, a.data_timeout, resend, spin_s)
+            e2 = wait_or_resend(est[1], stamp, a.data_timeout, resend, spin_s) if e1 is not None else None
+            ref = wait_or_resend(ref_box, stamp, a.data_timeout, resend, spin_s) if e2 is not None else None
             if ref is None:
                 if stop["flag"]:
                     break
@@ -236,7 +186,7 @@ def main(argv=None) -> int:
             mode = MODE_L1 if a.controller == "l1" else MODE_BASELINE
             if share_box is not None:
                 # until node 1 has answered once, wait as long as for the estimates (start-up)
-                msg = wait_share(share_box, sp1_box, stamp, a.share_timeout if share_seen else a.data_timeout)
+                msg = wait_share(share_box, sp1_box, stamp, a.share_timeout if share_seen else a.data_timeout, spin_s)
                 share_seen = True
                 if msg is None:
                     mode = MODE_BASELINE

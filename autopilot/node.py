@@ -7,11 +7,16 @@ formation nodes (``autopilot/messages.py``).
 
 Per HIL_SENSOR (step k, t_k = time_usec), the order of ``ground_station/runner.py``:
  1. estimator (``VehicleAutopilot.on_sensor``, then ``on_gps`` if this step's HIL_GPS came);
- 2. if k is a formation step (every 10 ms): ground-station messages (mission, parameters,
-    commands); scheduled failures due now are forwarded to the simulator; Agent 1 runs the
-    mission and publishes the Reference (forwarding payload-mass items to the simulator);
-    the Estimate is published; the formation Setpoint stamped t_k is awaited;
- 3. inner loops -> HIL_ACTUATOR_CONTROLS stamped t_k.
+ 2. if k is a formation step (every 10 ms): scheduled failures due now are forwarded to the
+    simulator; Agent 1 runs the mission (forwarding payload-mass items to the simulator); the
+    Estimate (and Reference) of t_k are made; the formation Setpoint stamped
+    t_k - FORM_SP_DELAY x 10 ms is awaited and applied (FORM_SP_DELAY, read at start: 1 by
+    default, so that the formation nodes compute while the next period's inner steps run; the
+    in-process runner applies the same delay; 0: Estimate and Reference are published first
+    and the setpoint of this very step is awaited);
+ 3. inner loops -> HIL_ACTUATOR_CONTROLS stamped t_k;
+ 4. on a formation step, while the simulator integrates: Estimate and Reference published
+    (FORM_SP_DELAY 1), ground-station messages (mission, parameters, commands), telemetry.
 Without a setpoint for ``--setpoint-timeout`` s the vehicle holds its position on its own (a
 PD loop on the acceleration setpoint around its trim), says so in a STATUSTEXT and a log
 line, and takes the formation setpoints again as soon as they return.
@@ -39,16 +44,16 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from autopilot.commands import Arm, CommandHandler, InjectFailure, SetMode, StartMission  # noqa: E402
 from autopilot.formation_core import FormationCore  # noqa: E402
-from autopilot.formation_node import declare_alive, wait_alive  # noqa: E402
 from autopilot.gcs_link import GcsLink, VehicleStatus  # noqa: E402
-from autopilot.hil_decode import decode_hil_gps, decode_hil_sensor, encode_actuator_controls  # noqa: E402
+from autopilot.hil_decode import decode_hil_gps  # noqa: E402
+from autopilot.hil_wire import SENSOR, Framer, HilFrames, gps_fields, sensor_fields  # noqa: E402
 from autopilot.messages import Estimate, Reference, Setpoint  # noqa: E402
 from autopilot.mission import CMD_PAYLOAD_MASS, MissionExecutor  # noqa: E402
 from autopilot.mission_protocol import MissionProtocol  # noqa: E402
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
 from autopilot.param_server import ParamServer  # noqa: E402
 from autopilot.vehicle import VehicleAutopilot  # noqa: E402
-from autopilot.zenoh_link import ZenohLink  # noqa: E402
+from autopilot.zenoh_link import ZenohLink, declare_alive, wait_alive  # noqa: E402
 
 # HIL_SENSOR / HIL_GPS fields in the order the decoders take them (MAVLink common.xml)
 SENSOR_FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag",
@@ -56,8 +61,16 @@ SENSOR_FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "yma
 GPS_FIELDS = ("lat", "lon", "alt", "eph", "epv", "vel", "vn", "ve", "vd", "cog", "fix_type",
               "satellites_visible")
 SIM_COMPONENT = 25  # MAV_COMP_ID_USER1: the simulated hardware on the HIL link
+SENSOR_ID = SENSOR.id
+ARMED_FLAGS = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # HIL_ACTUATOR_CONTROLS.mode
+LOCKSTEP = 1  # HIL_ACTUATOR_CONTROLS.flags: HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 FORMATION_DECIMATION = 5  # HIL steps per formation step (500 Hz / 100 Hz)
 STEP_USEC = 2000
+PERIOD_USEC = FORMATION_DECIMATION * STEP_USEC  # formation period T_s = 10 ms
+# phases of the loop, timed per HIL step: waiting for (and parsing) the simulator's messages,
+# estimator, the formation step (every 5th: ground station, mission, Zenoh), control and reply
+PHASES = ("wait_hil", "estimator", "formation", "control_reply")
+SPIN_S = 200e-6  # s, default: poll the HIL link this long (yielding the CPU) before sleeping in select()
 RESEND_S = 0.1  # s (wall) without the setpoint: publish this step's Estimate (and Reference) again
 HOLD_KP, HOLD_KD = 1.0, 2.0  # 1/s^2, 1/s: the position-hold fallback (critically damped at 1 rad/s)
 
@@ -69,7 +82,7 @@ class LinkLost(Exception):
 class HilClient:
     """TCP MAVLink link to the simulator (client side)."""
 
-    def __init__(self, host: str, port: int, sysid: int, timeout_s: float, tag: str):
+    def __init__(self, host: str, port: int, sysid: int, timeout_s: float, tag: str, spin_s: float = SPIN_S):
         deadline = time.monotonic() + timeout_s
         last = None
         while True:
@@ -84,13 +97,19 @@ class HilClient:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock.setblocking(False)
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
-        self.parser = mavlink.MAVLink(None)
-        self.parser.robust_parsing = True
+        self.framer = Framer(sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)  # one sequence for both packers
+        self.frames = HilFrames()
         self.tag = tag
+        self.spin_s = spin_s
         self.bad = 0
 
     def send(self, msg) -> None:
-        data = msg.pack(self.mav)
+        """A pymavlink message (heartbeat, command)."""
+        self.mav.seq = self.framer.seq
+        self.framer.seq = (self.framer.seq + 1) & 0xFF
+        self.send_bytes(msg.pack(self.mav))
+
+    def send_bytes(self, data: bytes) -> None:
         self.sock.setblocking(True)
         try:
             self.sock.sendall(data)
@@ -100,21 +119,38 @@ class HilClient:
             self.sock.setblocking(False)
 
     def receive(self, timeout_s: float) -> list:
-        """Messages that arrived within ``timeout_s`` (empty list on timeout)."""
-        r, _, _ = select.select([self.sock], [], [], timeout_s)
-        if not r:
-            return []
+        """Messages that arrived within ``timeout_s`` (empty list on timeout): ``(msgid,
+        payload)`` for HIL_SENSOR and HIL_GPS, pymavlink messages for the rest
+        (``hil_wire.HilFrames``).
+
+        Polls for ``spin_s`` first (a sleeping process takes ~60 us to wake on a virtual
+        machine, the simulator ~50 us to answer), giving the CPU away between tries."""
+        data = None
+        spin_until = time.perf_counter() + self.spin_s
         try:
-            data = self.sock.recv(65536)
-        except BlockingIOError:
-            return []
+            while True:
+                try:
+                    data = self.sock.recv(65536)
+                    break
+                except BlockingIOError:
+                    if time.perf_counter() >= spin_until:
+                        break
+                    os.sched_yield()
+            if data is None:
+                r, _, _ = select.select([self.sock], [], [], timeout_s)
+                if not r:
+                    return []
+                try:
+                    data = self.sock.recv(65536)
+                except BlockingIOError:
+                    return []
         except OSError as e:
             raise LinkLost(f"simulator link: {e}") from None
         if not data:
             raise LinkLost("the simulator closed the link")
         out = []
-        for m in self.parser.parse_buffer(data) or []:
-            if m.get_type() == "BAD_DATA":
+        for m in self.frames.feed(data):
+            if type(m) is not tuple and m.get_type() == "BAD_DATA":
                 self.bad += 1
                 if self.bad <= 10:
                     print(f"{self.tag} dropped bad data on the HIL link", file=sys.stderr, flush=True)
@@ -166,6 +202,7 @@ class Node:
         self.a_trim = fc.accel_setpoint(u_trim)
         self.ap = VehicleAutopilot(self.i, self.origin, self.a_trim)
         self.omega_max = NOMINAL["ROT_OMEGA_MAX"].default
+        self.controls = np.zeros(16, dtype=np.float32)  # HIL_ACTUATOR_CONTROLS.controls of this step
         self.zenoh = ZenohLink(a.namespace, self.i, a.zenoh_base_port, a.zenoh_router, log_prefix=self.tag)
         self.setpoints = self.zenoh.inbox("setpoint", self.agent, Setpoint.decode)
         self.alive_token = declare_alive(self.zenoh, f"autopilot{self.agent}")
@@ -178,11 +215,16 @@ class Node:
         self.hold_position = None
         self.reference = (self.start_reference.copy(), zeros.copy())
         self.hil: HilClient | None = None
-        self.last_reference: bytes | None = None  # Agent 1: this step's Reference, for _wait_setpoint
+        self.last_reference: bytes | None = None  # Agent 1: this step's Reference
+        self.last_outputs: list = []  # (topic, agent, payload) published at the last formation step
+        self.resend_set: list = []  # what _wait_setpoint publishes again: the last two steps' outputs
+        self.sp_delay = int(self.params.get("FORM_SP_DELAY"))  # formation periods (param_server)
+        self.zenoh_spin_s = 1e-6 * a.spin_us
         self.resends = 0
         self.had_setpoint = False
         self.seq = 0
         self.steps = 0
+        self.phase_s = [0.0, 0.0, 0.0, 0.0]  # s of wall time: PHASES (logged at the end)
 
     def log(self, text: str) -> None:
         print(f"{self.tag} {text}", file=sys.stderr, flush=True)
@@ -263,27 +305,37 @@ class Node:
                              mavlink.MISSION_STATE_ACTIVE if m and not m.finished else mavlink.MISSION_STATE_NOT_STARTED)
 
     # ------------------------------------------------------------ lockstep
-    def step(self, msg) -> None:
-        """One HIL_SENSOR: estimator, (formation step), control, HIL_ACTUATOR_CONTROLS."""
-        t_us = int(msg.time_usec)
+    def step(self, t_us: int, values: np.ndarray, fields_updated: int) -> None:
+        """One HIL_SENSOR (values (13,) float32, hil_decode's order): estimator, (formation step),
+        control, HIL_ACTUATOR_CONTROLS."""
+        t0 = time.perf_counter()
         t = t_us * 1e-6
         k = t_us // STEP_USEC
-        values = np.array([getattr(msg, f) for f in SENSOR_FIELDS], dtype=np.float32)
         ap = self.ap
-        ap.on_sensor(t, decode_hil_sensor(values), int(msg.fields_updated))
-        if self.gps is not None and int(self.gps.time_usec) == t_us:
-            ap.on_gps(t, decode_hil_gps([getattr(self.gps, f) for f in GPS_FIELDS]))
-        if k % FORMATION_DECIMATION == 0:
+        ap.on_hil_sensor(t, values, fields_updated)
+        if self.gps is not None and self.gps[0] == t_us:
+            ap.on_gps(t, decode_hil_gps(self.gps[1]))
+        t1 = time.perf_counter()
+        formation = k % FORMATION_DECIMATION == 0
+        if formation:
             self._formation_step(t_us, t)
-        omega = ap.control(t)
-        controls = encode_actuator_controls(omega, self.omega_max)
-        self.hil.send(mavlink.MAVLink_hil_actuator_controls_message(
-            t_us, [float(c) for c in controls],
-            mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 1))
+        t2 = time.perf_counter()
+        ap.control_hil(t, self.omega_max, self.controls)
+        self.hil.send_bytes(self.hil.framer.actuator_controls(t_us, self.controls, LOCKSTEP, ARMED_FLAGS))
         self.steps += 1
+        t3 = time.perf_counter()
+        if formation:  # while the simulator integrates: what the lockstep does not wait for
+            self._after_formation_step(t_us, t)
+        t4 = time.perf_counter()
+        ph = self.phase_s
+        ph[1] += t1 - t0
+        ph[2] += t2 - t1 + t4 - t3
+        ph[3] += t3 - t2
 
     def _formation_step(self, t_us: int, t: float) -> None:
-        self._actions(self._poll_gcs(t_us), t)
+        """The part of a formation step the reply waits for: scheduled failures and payload-mass
+        items go to the simulator before it integrates (as the in-process runner applies them),
+        the estimate is taken, the setpoint stamped t_k - FORM_SP_DELAY T is awaited and applied."""
         for f in [f for f in self.failures if f.activation_time_s <= t + 1e-9]:
             self.failures.remove(f)
             self.hil.send(f.to_command_long(self.i))
@@ -295,9 +347,17 @@ class Node:
             self._mission_step(t_us, t, sample["position"])
         est = Estimate(self.agent, t_us, sample["position"], sample["velocity"], sample["quat"], sample["accel_body"],
                        sample["thrust"], self.seq).encode()
-        self.zenoh.publish("estimate", self.agent, est)
         self.seq += 1
-        sp = self._wait_setpoint(t_us, est)
+        # this step's outputs, and the previous step's (the setpoint awaited may be that one's)
+        outputs = [("estimate", self.agent, est)] + ([("reference", None, self.last_reference)]
+                                                     if self.last_reference is not None else [])
+        self.resend_set, self.last_outputs = self.last_outputs + outputs, outputs
+        if self.sp_delay == 0:  # the setpoint of this very step: publish now and wait for it
+            self._publish(outputs)
+        sp_stamp = t_us - self.sp_delay * PERIOD_USEC
+        if sp_stamp < 0:
+            return  # step 0 with FORM_SP_DELAY 1: the vehicle flies its trim setpoint
+        sp = self._wait_setpoint(sp_stamp)
         if sp is not None:
             self.had_setpoint = True
             if self.fallback:
@@ -309,36 +369,47 @@ class Node:
             if not self.fallback:
                 self.hold_position = sample["position"].copy()
                 waited = self.a.setpoint_timeout if self.had_setpoint else self.a.first_setpoint_timeout
-                self.log(f"no formation setpoint for t = {t:.2f} s within {waited:g} s: "
+                self.log(f"no formation setpoint for t = {sp_stamp * 1e-6:.2f} s within {waited:g} s: "
                          "holding position")
                 self.gcs.statustext(mavlink.MAV_SEVERITY_WARNING, "formation lost: holding position")
             self.fallback = True
             hold = self.a_trim + HOLD_KP * (self.hold_position - sample["position"]) - HOLD_KD * sample["velocity"]
             self.ap.set_accel_setpoint(hold)
+
+    def _after_formation_step(self, t_us: int, t: float) -> None:
+        """After the reply: this step's Estimate and Reference out (FORM_SP_DELAY 1: they are
+        used from the next step on), ground-station messages in, telemetry out."""
+        if self.sp_delay:
+            self._publish(self.last_outputs)
+        self._actions(self._poll_gcs(t_us), t)
         self.gcs.send_telemetry(t_us, self._status())
 
-    def _wait_setpoint(self, t_us: int, est: bytes):
-        """The formation Setpoint stamped ``t_us``, or None after --setpoint-timeout (at once while
-        in the fallback). While waiting, this step's Estimate (and Agent 1's Reference) are
-        published again every RESEND_S: a sample lost to Zenoh (start-up) stalls the lockstep,
-        and a duplicate of the same stamp and bytes changes nothing for a receiver."""
+    def _publish(self, outputs) -> None:
+        for topic, agent, payload in outputs:
+            self.zenoh.publish(topic, agent, payload)
+
+    def _wait_setpoint(self, stamp: int):
+        """The formation Setpoint stamped ``stamp``, or None after --setpoint-timeout (at once while
+        in the fallback). While waiting, this step's and the previous step's Estimate (and Agent
+        1's Reference) are published again every RESEND_S: a sample lost to Zenoh (start-up)
+        stalls the lockstep, and a duplicate of the same stamp and bytes changes nothing for a
+        receiver."""
         if self.fallback:
-            return self.setpoints.wait(t_us, 0.0)
+            return self.setpoints.wait(stamp, 0.0)
         # the first setpoint may take the formation nodes' start-up: wait as they do for data
         timeout = self.a.setpoint_timeout if self.had_setpoint else self.a.first_setpoint_timeout
         deadline = time.monotonic() + timeout
         while True:
             left = deadline - time.monotonic()
-            sp = self.setpoints.wait(t_us, max(0.0, min(RESEND_S, left)))
+            sp = self.setpoints.wait(stamp, max(0.0, min(RESEND_S, left)), self.zenoh_spin_s)
             if sp is not None or left <= RESEND_S:
                 return sp
-            if self.last_reference is not None:
-                self.zenoh.publish("reference", None, self.last_reference)
-            self.zenoh.publish("estimate", self.agent, est)
+            for topic, agent, payload in self.resend_set:
+                self.zenoh.publish(topic, agent, payload)
             self.resends += 1
             if self.resends <= 3:
-                self.log(f"setpoint for t = {t_us * 1e-6:.2f} s not there after {RESEND_S:g} s: estimate published "
-                         "again" + ("; further resends are not logged" if self.resends == 3 else ""))
+                self.log(f"setpoint for t = {stamp * 1e-6:.2f} s not there after {RESEND_S:g} s: estimates "
+                         "published again" + ("; further resends are not logged" if self.resends == 3 else ""))
 
     def _mission_step(self, t_us: int, t: float, position) -> None:
         jump = np.zeros(3)
@@ -362,16 +433,17 @@ class Node:
             self.reference = (r, v)
         r, v = self.reference
         self.last_reference = Reference(t_us, r, v, jump, index, finished, self.seq).encode()
-        self.zenoh.publish("reference", None, self.last_reference)
 
     def run(self) -> int:
         self.hil = HilClient(self.a.hil_host, self.a.hil_port if self.a.hil_port else 4560 + self.i, self.agent,
-                             self.a.link_timeout, self.tag)
+                             self.a.link_timeout, self.tag, self.a.spin_us * 1e-6)
         self.log(f"connected to the simulator; GCS link on udp {self.gcs.address[0]}:{self.gcs.address[1]}")
         self.wait_ready()
         last = time.monotonic()
         while True:
+            w0 = time.perf_counter()
             msgs = self.hil.receive(0.5)
+            self.phase_s[0] += time.perf_counter() - w0
             if not msgs:
                 if time.monotonic() - last > self.a.link_timeout:
                     raise LinkLost(f"no HIL_SENSOR from the simulator for {self.a.link_timeout:.0f} s")
@@ -379,15 +451,29 @@ class Node:
                 continue
             last = time.monotonic()
             for m in msgs:
+                if type(m) is tuple:  # the fast path: (msgid, payload)
+                    if m[0] == SENSOR_ID:
+                        self.step(*sensor_fields(m[1]))
+                    else:
+                        self.gps = gps_fields(m[1])
+                    continue
                 kind = m.get_type()
-                if kind == "HIL_SENSOR":
-                    self.step(m)
+                if kind == "HIL_SENSOR":  # the same message through pymavlink (after resyncing)
+                    self.step(int(m.time_usec), np.array([getattr(m, f) for f in SENSOR_FIELDS], dtype=np.float32),
+                              int(m.fields_updated))
                 elif kind == "HIL_GPS":
-                    self.gps = m
+                    self.gps = (int(m.time_usec), [getattr(m, f) for f in GPS_FIELDS])
                 elif kind == "COMMAND_ACK":
                     self.log(f"simulator acknowledged command {m.command}: result {m.result}")
 
+    def phase_report(self) -> str:
+        """Wall time per HIL step in each phase of the loop (where the lockstep time goes)."""
+        n = max(1, self.steps)
+        return ", ".join(f"{name} {1e6 * v / n:.0f}" for name, v in zip(PHASES, self.phase_s))
+
     def close(self) -> None:
+        if self.steps:
+            self.log(f"{self.steps} HIL steps; wall us per step: {self.phase_report()}")
         for fn in (lambda: self.hil and self.hil.close(), self.gcs.close, self.zenoh.close):
             try:
                 fn()
@@ -418,13 +504,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--link-timeout", type=float, default=20.0, help="s (wall) of simulator silence that ends the run")
     ap.add_argument("--formation-wait", type=float, default=60.0,
                     help="s (wall) to wait for both formation nodes on Zenoh before reporting ready")
+    ap.add_argument("--spin-us", type=float, default=SPIN_S * 1e6,
+                    help=f"us to poll the HIL link (yielding the CPU) before sleeping (default {SPIN_S * 1e6:g}; 0: sleep)")
     ap.add_argument("--serve", action="store_true", help="report ready at once (hold the start point)")
     ap.add_argument("--param", action="append", metavar="NAME=VALUE", help="initial parameter value (repeatable)")
     return ap
 
 
 def main(argv=None) -> int:
-    a = build_parser().parse_args(argv)
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    if not 0.0 <= a.spin_us <= 1e5:
+        ap.error(f"--spin-us {a.spin_us:g}: allowed 0 .. 100000 us")
     node = Node(a)
 
     def on_signal(signum, _frame):

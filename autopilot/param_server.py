@@ -27,6 +27,10 @@ from autopilot.params import ParamSpec, table
 PARAMS = table(
     ParamSpec("SYS_FAILURE_EN", 0.0, "-", 0.0, 1.0,
               "1 enables MAV_CMD_INJECT_FAILURE (PX4 SYS_FAILURE_EN, default 0 as PX4; the SITL launcher sets 1)"),
+    ParamSpec("FORM_SP_DELAY", 1.0, "periods", 0.0, 1.0,
+              "formation setpoints computed from the estimates at t_k are applied from t_k + FORM_SP_DELAY x 10 ms: "
+              "1 (default) lets the Zenoh round trip overlap the next period's inner-loop steps (a fixed, "
+              "deterministic transport delay); 0 waits for them within the step"),
     ParamSpec("MIS_WP_TOUT", 60.0, "s", 1.0, 3600.0,
               "a waypoint not reached this long after the reference got to it is given up (SPEC-NOTES §5)"),
     ParamSpec("MIS_ACC_RAD", 0.5, "m", 0.01, 100.0,
@@ -38,7 +42,7 @@ PARAMS = table(
     ParamSpec("MIS_RETRY_MAX", float(MAX_RETRIES), "-", 0.0, 1000.0,
               "mission upload: resends of one request before the upload is cancelled (20 x 0.25 s = PX4's 5 s)"),
 )
-INTEGER_PARAMS = frozenset({"SYS_FAILURE_EN", "MIS_ACC_HORIZ", "MIS_RETRY_MAX"})  # must be whole numbers
+INTEGER_PARAMS = frozenset({"SYS_FAILURE_EN", "FORM_SP_DELAY", "MIS_ACC_HORIZ", "MIS_RETRY_MAX"})  # must be whole numbers
 TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, PARAMS)
 
 

@@ -9,13 +9,14 @@ Messages and key expressions come from ``autopilot/messages.py`` only.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import threading
 import time
 
 import zenoh
 
-from autopilot.messages import MessageError, key
+from autopilot.messages import PREFIX, VERSION, MessageError, key
 
 N_PROCESSES = 5
 ROLE_AUTOPILOT_1, ROLE_AUTOPILOT_2, ROLE_FORMATION_1, ROLE_FORMATION_2, ROLE_GROUND = range(N_PROCESSES)
@@ -34,45 +35,96 @@ def zenoh_config(role: int, base_port: int, router: str | None = None, host: str
     return zenoh.Config.from_json5(json.dumps(cfg))
 
 
+SPIN_S = 200e-6  # s, default: a wait polls (yielding the CPU) this long before it blocks
+
+
 class Inbox:
-    """Messages of one topic kept by their ``time_usec`` stamp; ``wait(stamp)`` blocks for one."""
+    """Messages of one topic kept by their ``time_usec`` stamp; ``wait(stamp)`` for one.
+
+    Fed by a :class:`Channel` (Zenoh's thread decodes and stores; the owner's thread waits)."""
 
     def __init__(self, name: str, decode, keep: int = 64, log_prefix: str = ""):
         self.name = name
         self._decode = decode
         self._keep = keep
         self._by_stamp: dict[int, object] = {}
-        self._cv = threading.Condition()
         self.latest_stamp = -1
         self.dropped = 0
         self._log = log_prefix
+        self.channel: Channel | None = None
 
-    def _on_sample(self, sample) -> None:
+    def put(self, payload: bytes) -> None:
+        """Decode one sample and keep it by its stamp (a bad one is dropped with a log line).
+        Called with the channel's lock held."""
         try:
-            msg = self._decode(bytes(sample.payload.to_bytes()))
+            msg = self._decode(payload)
         except MessageError as e:
             self.dropped += 1
             print(f"{self._log} dropped a {self.name} sample: {e}", file=sys.stderr, flush=True)
             return
-        with self._cv:
-            self._by_stamp[msg.time_usec] = msg
-            if msg.time_usec > self.latest_stamp:
-                self.latest_stamp = msg.time_usec
-            if len(self._by_stamp) > self._keep:
-                for s in sorted(self._by_stamp)[: len(self._by_stamp) - self._keep]:
-                    del self._by_stamp[s]
-            self._cv.notify_all()
+        self._by_stamp[msg.time_usec] = msg
+        if msg.time_usec > self.latest_stamp:
+            self.latest_stamp = msg.time_usec
+        if len(self._by_stamp) > self._keep:
+            for s in sorted(self._by_stamp)[: len(self._by_stamp) - self._keep]:
+                del self._by_stamp[s]
 
-    def wait(self, stamp: int, timeout_s: float):
+    def has(self, stamp: int) -> bool:
+        return stamp in self._by_stamp
+
+    def take(self, stamp: int):
+        """The message stamped ``stamp`` (removed), or None."""
+        with self.channel.cond:
+            return self._by_stamp.pop(stamp, None)
+
+    def wait(self, stamp: int, timeout_s: float, spin_s: float = SPIN_S):
         """The message stamped ``stamp`` (us), or None after ``timeout_s`` of wall time."""
-        deadline = time.monotonic() + timeout_s
-        with self._cv:
-            while stamp not in self._by_stamp:
-                left = deadline - time.monotonic()
+        if self.channel.wait_until(lambda: stamp in self._by_stamp, timeout_s, spin_s):
+            return self.take(stamp)
+        return None
+
+
+class Channel:
+    """One Zenoh subscriber feeding inboxes by key expression. Several inboxes on one channel
+    see their samples in the order one publisher sent them (zenoh-python runs separate
+    subscribers' callbacks on separate threads, which may reorder two keys)."""
+
+    def __init__(self, session, key_expr: str, boxes: list[Inbox]):
+        self._route = {b.name: b for b in boxes}
+        self.cond = threading.Condition()
+        for b in boxes:
+            b.channel = self
+        self._sub = session.declare_subscriber(key_expr, self._on_sample)
+
+    def _on_sample(self, sample) -> None:
+        box = self._route.get(str(sample.key_expr))
+        if box is not None:
+            payload = bytes(sample.payload.to_bytes())
+            with self.cond:
+                box.put(payload)
+                self.cond.notify_all()
+
+    def wait_until(self, ready, timeout_s: float, spin_s: float = SPIN_S) -> bool:
+        """Until ``ready()`` (True) or ``timeout_s`` of wall time (False). The first ``spin_s``
+        poll with ``os.sched_yield`` between looks (on a virtual machine a blocked thread takes
+        ~60 us to wake: a Zenoh hop to a polling receiver is ~90 us, to a blocked one ~160 us);
+        then the wait blocks on the channel's condition (no CPU while idle)."""
+        if ready():
+            return True
+        start = time.perf_counter()
+        spin_until = start + min(spin_s, timeout_s)
+        while time.perf_counter() < spin_until:
+            os.sched_yield()  # releases the GIL: Zenoh's thread can deliver
+            if ready():
+                return True
+        deadline = start + timeout_s
+        with self.cond:
+            while not ready():
+                left = deadline - time.perf_counter()
                 if left <= 0.0:
-                    return None
-                self._cv.wait(left)
-            return self._by_stamp.pop(stamp)
+                    return False
+                self.cond.wait(left)
+        return True
 
 
 class ZenohLink:
@@ -94,12 +146,55 @@ class ZenohLink:
         pub.put(payload)
 
     def inbox(self, topic: str, agent: int | None, decode) -> Inbox:
+        """An inbox of one topic on its own subscriber."""
         box = Inbox(key(self.namespace, topic, agent), decode, log_prefix=self._log)
-        self._subs.append(self.session.declare_subscriber(box.name, box._on_sample))
+        self._subs.append(Channel(self.session, box.name, [box]))
         return box
+
+    def ordered_inboxes(self, topics) -> list[Inbox]:
+        """Inboxes for ``topics`` [(topic, agent, decode)] on ONE subscriber, so that their samples
+        arrive in the order one publisher sent them (node 2 relies on it: node 1 publishes the
+        L1 share before its setpoint)."""
+        boxes = [Inbox(key(self.namespace, t, a), dec, log_prefix=self._log) for t, a, dec in topics]
+        self._subs.append(Channel(self.session, f"{PREFIX}/v{VERSION}/{self.namespace}/*/*", boxes))
+        return boxes
 
     def close(self) -> None:
         try:
             self.session.close()
         except Exception as e:  # closing during interpreter shutdown: say so, do not raise
             print(f"{self._log} zenoh close: {e}", file=sys.stderr)
+
+
+def alive_key(namespace: str, name: str) -> str:
+    """Liveliness token key of process ``name`` (autopilot1/2, formation1/2) of a run:
+    ``slung/v1/<namespace>/alive/<name>`` (next to messages.key's topics)."""
+    return f"{PREFIX}/v{VERSION}/{namespace}/alive/{name}"
+
+
+def declare_alive(link: ZenohLink, name: str):
+    """Declare this process's liveliness token (after its subscribers: peers that see the token
+    have its subscriptions too). Keep the returned token alive."""
+    return link.session.liveliness().declare_token(alive_key(link.namespace, name))
+
+
+def wait_alive(link: ZenohLink, names, timeout_s: float) -> list[str]:
+    """Wait until the processes ``names`` answer a liveliness query; returns those still missing.
+
+    An answer to OUR query means both directions work: the peer received the query, sent after
+    our subscriber declarations on the same link, so it knows where to send to us, and its own
+    declarations preceded its token. The mesh is up before the lockstep's first step, so no
+    step-0 sample is lost to Zenoh discovery (which otherwise makes the first setpoint time out
+    and the run differ from ``slung run``)."""
+    missing = set(names)
+    deadline = time.monotonic() + timeout_s
+    while missing:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        for reply in link.session.liveliness().get(alive_key(link.namespace, "*"), timeout=min(1.0, left)):
+            if reply.ok is not None:
+                missing.discard(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+        if missing:
+            time.sleep(min(0.02, max(0.0, deadline - time.monotonic())))
+    return sorted(missing)

@@ -2,7 +2,9 @@
 
 Starts the five processes as `slung sitl` does, flies the scenario (50 s simulated by default)
 and prints the start-up time (processes up and heartbeats seen) separately from the lockstep
-run, the simulator's own CPU per step, and the real-time factor as 'NN.Nx real time'.
+run, where the lockstep's wall time goes (the simulator's and the autopilots' loop phases per
+step), the CPU of each process, and the real-time factor as 'NN.Nx real time'. For a
+function-level profile of each process see benchmarks/profile_sitl.py.
 Usage: python benchmarks/bench_sitl.py [--seconds 50] [--port-offset 20]
 """
 import argparse
@@ -29,10 +31,15 @@ def main() -> None:
         total = time.perf_counter() - t0
         summary = json.loads((Path(tmp) / "sim" / "simulator_summary.json").read_text())
         cpu = json.loads((Path(tmp) / "processes.json").read_text())
+        phases = {n: [line for line in (Path(tmp) / "logs" / f"{n}.log").read_text().splitlines()
+                      if "wall us per step" in line] for n in ("autopilot1", "autopilot2")}
     lockstep = summary["wall_s"]
     print(f"start-up (5 processes, heartbeats): {startup:.2f} s")
     print(f"lockstep: {args.seconds:.0f} s simulated in {lockstep:.2f} s wall; simulator CPU "
           f"{summary['cpu_us_per_step']:.0f} us per step; whole command {total:.1f} s")
+    print("simulator's loop, wall us per step: " + ", ".join(f"{k} {v:.0f}" for k, v in summary["wall_us_per_step"].items()))
+    for n, lines in phases.items():
+        print(f"{n}'s loop, wall us per HIL step: " + (lines[-1].split("wall us per step: ")[-1] if lines else "-"))
     print("CPU per process over the whole run (user + system, s):")
     for name, c in cpu.items():
         print(f"  {name:12s} {c['user_s'] + c['system_s']:7.2f}")

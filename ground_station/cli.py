@@ -134,7 +134,7 @@ def cmd_sitl(a) -> int:
     speed = 1.0 if a.realtime else a.speed
     print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     ind, series, events, wall, startup = run_sitl(s, a.controller, a.seed, out, port_offset=a.port_offset,
-                                                  serve=a.serve, speed=speed)
+                                                  serve=a.serve, speed=speed, profile=a.profile)
     res = type("R", (), {"indicators": ind, "series": series, "events": events})
     _write_run(res, out)
     write_figures({a.controller: series.arrays()}, _slots(s), out, s.name)
@@ -183,6 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="same as --speed 1")
     p.add_argument("--port-offset", type=int, default=0,
                    help="add this to every default port (4560+i, 14550, 18570+i; Zenoh 7450 + 10 x offset)")
+    p.add_argument("--profile", action="store_true",
+                   help="run every process under cProfile: OUT/profile/<process>.prof (slower)")
     p.set_defaults(func=cmd_sitl)
     p = sub.add_parser("model", help="trim, linear model blocks, eigenvalues and constants")
     p.add_argument("--json", action="store_true", help="machine-readable output")

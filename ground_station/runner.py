@@ -28,6 +28,7 @@ from autopilot.formation_core import (B_OUT, B_RES, FormationNodeCore, pair_argu
                                       pair_kernel)
 from autopilot.hil_decode import decode_hil_gps
 from autopilot.nominal import PARAMS as NOMINAL
+from autopilot.param_server import PARAMS as VEHICLE_PARAMS
 from autopilot.mission import MissionExecutor, MissionItem
 from autopilot.vehicle import VehicleAutopilot
 from ground_station.indicators import compute_indicators
@@ -100,12 +101,19 @@ def scenario_truth(s: Scenario) -> Truth:
 
 
 def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf", swing: str = "estimator",
-        progress: bool = False, unmatched: str = "dynamic") -> RunResult:
-    """Fly scenario ``s`` with ``controller`` ("baseline" | "l1"); returns indicators and the log."""
+        progress: bool = False, unmatched: str = "dynamic", setpoint_delay: int | None = None) -> RunResult:
+    """Fly scenario ``s`` with ``controller`` ("baseline" | "l1"); returns indicators and the log.
+
+    ``setpoint_delay``: formation periods between the estimates a setpoint is computed from and
+    its use (FORM_SP_DELAY, default 1, as the autopilot process applies them)."""
     if nav not in ("ekf", "oracle"):
         raise ValueError(f"nav {nav!r}: allowed 'ekf' or 'oracle'")
     if swing not in ("estimator", "oracle"):
         raise ValueError(f"swing {swing!r}: allowed 'estimator' or 'oracle'")
+    if setpoint_delay is None:
+        setpoint_delay = int(VEHICLE_PARAMS["FORM_SP_DELAY"].default)
+    if setpoint_delay not in (0, 1):
+        raise ValueError(f"setpoint_delay {setpoint_delay!r}: allowed 0 or 1 formation periods (FORM_SP_DELAY)")
     wall0 = time.perf_counter()
     truth = scenario_truth(s)
     values = {"FORM_GAMMA_X": s.separation_ned_m[0], "FORM_GAMMA_Y": s.separation_ned_m[1]}
@@ -152,6 +160,7 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     cmd = np.empty((2, 8))  # rotor speeds the plant receives [rad/s] (World.step copies them)
     omega_max_true = float(truth.omega_max)
     dt = truth.dt
+    pending = None  # the setpoints computed at the last formation step (setpoint_delay 1)
     for k in range(n_steps + 1):
         t = k * dt
         frames = world.sense()
@@ -200,8 +209,14 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
                                                 mission.waypoint_index)
             res = pair_finish(node1, node2, code, args[0])  # raises if a node failed; a_1, l1_1, l1_2, a_2
             series.n = row + 1
-            ap1.set_accel_setpoint(res[0])
-            ap2.set_accel_setpoint(res[3])
+            if setpoint_delay == 0:
+                ap1.set_accel_setpoint(res[0])
+                ap2.set_accel_setpoint(res[3])
+            else:  # this step flies the previous step's setpoints (the trim at step 0)
+                if pending is not None:
+                    ap1.set_accel_setpoint(pending[0])
+                    ap2.set_accel_setpoint(pending[1])
+                pending = (res[0], res[3])
             if progress and t - last_print >= 10.0:
                 last_print = t
                 print(f"  t = {t:6.1f} s / {s.duration_s:.0f} s", file=sys.stderr, flush=True)

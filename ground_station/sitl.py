@@ -36,10 +36,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import zenoh
 
-from autopilot.formation_node import wait_alive
 from autopilot.messages import Estimate, Reference, Setpoint
-from autopilot.zenoh_link import ROLE_GROUND, ZenohLink
+from autopilot.messages import key
+from autopilot.zenoh_link import ROLE_GROUND, ZenohLink, wait_alive
 from ground_station.indicators import compute_indicators
 from ground_station.mavlink_client import GroundStation
 from ground_station.mission_build import build_items, default_home
@@ -50,6 +51,24 @@ PERIOD_USEC = 10_000
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 EXTRA_ARGS_ENV = "SLUNG_SITL_EXTRA_ARGS"
 PROCESS_NAMES = ("simulator", "autopilot1", "autopilot2", "formation1", "formation2")
+
+
+# ``python -c PROFILE_WRAPPER OUT.prof MODULE ARGS...``: runs MODULE as ``python -m`` would, under
+# cProfile (main thread), and keeps its exit status (``python -m cProfile`` turns every exit into 0)
+PROFILE_WRAPPER = """
+import cProfile, runpy, sys
+out, sys.argv = sys.argv[1], sys.argv[2:]
+prof, code = cProfile.Profile(), 0
+prof.enable()
+try:
+    runpy.run_module(sys.argv[0], run_name="__main__", alter_sys=True)
+except SystemExit as e:
+    code = e.code
+finally:
+    prof.disable()
+    prof.dump_stats(out)
+sys.exit(code)
+"""
 
 
 class SitlError(RuntimeError):
@@ -95,35 +114,70 @@ def world_config(s: Scenario, seed: int, ports: Ports, duration_s: float | None,
             "speed": speed}
 
 
+RECORDER_CAPACITY = 1 << 17  # samples queued between two polls (50 ms): ~10 s of traffic at 10x real time
+
+
 class Recorder:
-    """Collects the Zenoh formation traffic by stamp (a ground-station observer on the session)."""
+    """Collects the Zenoh formation traffic by stamp (a ground-station observer on the session).
+
+    Samples queue on Zenoh's side (a FIFO handler: no Python runs on Zenoh's threads) and are
+    kept as raw bytes by :meth:`poll`; they are decoded once, after the run (``data``), so that
+    recording costs the lockstep's two cores next to nothing."""
+
+    TOPICS = {"estimate": Estimate, "setpoint": Setpoint, "reference": Reference}
 
     def __init__(self, namespace: str, base_port: int):
         self.link = ZenohLink(namespace, ROLE_GROUND, base_port, log_prefix="[sitl]")
-        self.data = {"estimate": {}, "setpoint": {}, "reference": {}}
-        self._lock = threading.Lock()
+        self._topic_of = {key(namespace, "reference"): "reference"}
         for i in (1, 2):
-            self.link.session.declare_subscriber(f"slung/v1/{namespace}/estimate/{i}", self._cb("estimate", Estimate))
-            self.link.session.declare_subscriber(f"slung/v1/{namespace}/setpoint/{i}", self._cb("setpoint", Setpoint))
-        self.link.session.declare_subscriber(f"slung/v1/{namespace}/reference", self._cb("reference", Reference))
+            self._topic_of[key(namespace, "estimate", i)] = "estimate"
+            self._topic_of[key(namespace, "setpoint", i)] = "setpoint"
+        self._sub = self.link.session.declare_subscriber(f"{key(namespace, 'reference')[:-len('reference')]}**",
+                                                         zenoh.handlers.FifoChannel(RECORDER_CAPACITY))
+        self._raw: dict[str, list[bytes]] = {t: [] for t in self.TOPICS}
+        self._data: dict | None = None
+        self._closed = False
         self.latest_reference: Reference | None = None
 
-    def _cb(self, topic, cls):
-        def on(sample):
-            try:
-                m = cls.decode(bytes(sample.payload.to_bytes()))
-            except ValueError:
-                return
-            with self._lock:
+    def poll(self) -> None:
+        """Move the queued samples into the raw record; decode the newest Reference (progress)."""
+        last_ref = None
+        while (sample := self._sub.try_recv()) is not None:
+            topic = self._topic_of.get(str(sample.key_expr))
+            if topic is not None:
+                raw = bytes(sample.payload.to_bytes())
+                self._raw[topic].append(raw)
                 if topic == "reference":
-                    self.data[topic][m.time_usec] = m
-                    self.latest_reference = m
-                else:
-                    self.data[topic][(m.agent, m.time_usec)] = m
-        return on
+                    last_ref = raw
+        if last_ref is not None:
+            try:
+                self.latest_reference = Reference.decode(last_ref)
+            except ValueError:
+                pass
+
+    @property
+    def data(self) -> dict:
+        """{"estimate": {(agent, stamp): Estimate}, "setpoint": {(agent, stamp): Setpoint},
+        "reference": {stamp: Reference}} of everything recorded (undecodable samples skipped)."""
+        if self._data is None:
+            if not self._closed:
+                self.poll()
+            out = {t: {} for t in self.TOPICS}
+            for topic, cls in self.TOPICS.items():
+                for raw in self._raw[topic]:
+                    try:
+                        m = cls.decode(raw)
+                    except ValueError:
+                        continue
+                    out[topic][m.time_usec if topic == "reference" else (m.agent, m.time_usec)] = m
+            self._data = out
+        return self._data
 
     def close(self):
-        self.link.close()
+        if not self._closed:
+            self.poll()
+            self._closed = True
+            self.link.close()
 
 
 def _set_parent_death_signal() -> None:
@@ -157,8 +211,9 @@ class Processes:
     child's pid is written to ``out/pids.json`` (for tests and people who want to look).
     """
 
-    def __init__(self, out: Path):
+    def __init__(self, out: Path, profile: bool = False):
         self.out = out
+        self.profile = profile  # run each child under cProfile: out/profile/<name>.prof
         self.procs: dict[str, subprocess.Popen] = {}
         self.logs = {}
         self.deaths: dict[str, tuple[float, int]] = {}
@@ -170,7 +225,11 @@ class Processes:
         log = open(self.out / "logs" / f"{name}.log", "w")
         self.logs[name] = log
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        p = subprocess.Popen([sys.executable, "-m", *args], stdout=log, stderr=subprocess.STDOUT,
+        cmd = [sys.executable, "-m", *args]
+        if self.profile:
+            (self.out / "profile").mkdir(exist_ok=True)
+            cmd = [sys.executable, "-c", PROFILE_WRAPPER, str(self.out / "profile" / f"{name}.prof"), *args]
+        p = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, env=env, preexec_fn=_set_parent_death_signal)
         self.procs[name] = p
         (self.out / "pids.json").write_text(json.dumps({n: q.pid for n, q in self.procs.items()}) + "\n")
@@ -363,19 +422,37 @@ def _outcome(procs: Processes, started: bool) -> str | None:
 
 
 WARM_MARKER = ".slung-warm"  # written into the numba cache folder once every core is compiled
+WARM_UP_S = 0.25  # s simulated by the warm-up: past the second GNSS fix (10 Hz), the first fused one
+
+
+def _source_stamps() -> str:
+    """What numba's cache index checks of every source file (name, mtime, size), as one text:
+    a cache filled before a file was touched (a checkout, an edit) is stale for numba even if
+    the folder (keyed on the contents) is the same."""
+    root = Path(__file__).resolve().parent.parent
+    lines = []
+    for name in ("autopilot", "simulator", "ground_station"):
+        for f in sorted((root / name).glob("*.py")):
+            st = f.stat()
+            lines.append(f"{name}/{f.name} {st.st_mtime_ns} {st.st_size}")
+    return "\n".join(lines) + "\n"
 
 
 def numba_cache_is_cold() -> bool:
-    """True until :func:`warm_up_cores` completed for this numba cache folder (a fresh machine
-    or edited sources): the five processes would otherwise all compile at once."""
-    d = Path(os.environ.get("NUMBA_CACHE_DIR", ""))
-    return not (d / WARM_MARKER).exists()
+    """True until :func:`warm_up_cores` completed for this numba cache folder and these source
+    stamps (a fresh machine, edited or touched sources): the five processes would otherwise all
+    compile at once, on two cores, while the lockstep waits for them."""
+    marker = Path(os.environ.get("NUMBA_CACHE_DIR", "")) / WARM_MARKER
+    try:
+        return marker.read_text() != _source_stamps()
+    except OSError:
+        return True
 
 
 def warm_up_cores() -> float:
     """Compile (or load) every numba core the five processes use, once, in this process, so the
     children start from the cache instead of compiling the same code five times over two cores.
-    Returns the seconds it took."""
+    Returns the seconds it took. (The integration tests check that the children compile nothing.)"""
     import dataclasses
 
     from autopilot.formation_node import warm_up
@@ -388,7 +465,7 @@ def warm_up_cores() -> float:
 
     t0 = time.perf_counter()
     for controller in ("baseline", "l1"):
-        run(dataclasses.replace(load_scenario("tc1"), duration_s=0.05), controller, 1)
+        run(dataclasses.replace(load_scenario("tc1"), duration_s=WARM_UP_S), controller, 1)
         for agent in (1, 2):
             warm_up(agent, controller, {"FORM_GAMMA_X": 0.0, "FORM_GAMMA_Y": 10.0}, "dynamic")
     trim = hover_trim(TRUTH)
@@ -396,18 +473,20 @@ def warm_up_cores() -> float:
     TruthLog(TRUTH).record(0, 0.0, world.plant, trim.rotor_cmd)
     d = Path(os.environ.get("NUMBA_CACHE_DIR", ""))
     if d.is_dir():
-        (d / WARM_MARKER).write_text("every numba core of the SITL processes is in this cache\n")
+        (d / WARM_MARKER).write_text(_source_stamps())
     return time.perf_counter() - t0
 
 
 def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | None = None, *, port_offset: int = 0,
-             serve: bool = False, speed: float = 0.0, progress: bool = True, duration_s: float | None = None):
+             serve: bool = False, speed: float = 0.0, progress: bool = True, duration_s: float | None = None,
+             profile: bool = False):
     """Fly scenario ``s`` as separate processes; returns (indicators, series, events, wall_s, startup_s).
 
     Raises SitlError (a child died: named, with its exit and last log line; a port is taken; an
     upload was rejected) and SitlInterrupted (SIGINT / SIGTERM). Whatever happens, every child
     is stopped and reaped before this returns or raises. In serve mode SIGINT is the normal end:
-    the outputs of what was flown are returned.
+    the outputs of what was flown are returned. ``profile``: every child runs under cProfile
+    (main thread) and writes ``out/profile/<process>.prof`` (``python -m pstats`` reads it).
     """
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -432,7 +511,7 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
         if progress:
             print(f"[sitl] compiled in {took:.0f} s", file=sys.stderr, flush=True)
     wall0 = time.perf_counter()
-    procs = Processes(out)
+    procs = Processes(out, profile)
     rec = None
     events = []
     finished_at = None
@@ -491,7 +570,8 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                 print(f"[sitl] serving: ground stations on udp 127.0.0.1:{ports.gcs}; Ctrl-C stops", file=sys.stderr,
                       flush=True)
                 while _outcome(procs, started=True) is None:
-                    procs.wait_change(0.5)
+                    procs.wait_change(0.05)
+                    rec.poll()
             else:
                 for sysid in (1, 2):
                     gcs.param_set(sysid, "SYS_FAILURE_EN", 1.0)
@@ -508,6 +588,7 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                 last_print = -10.0
                 while _outcome(procs, started=True) is None:
                     gcs.poll(0.05)
+                    rec.poll()
                     ref = rec.latest_reference
                     if ref is not None:
                         t = ref.time_usec * 1e-6

@@ -56,6 +56,7 @@ import struct
 import sys
 import time
 from collections import deque
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,9 @@ MAX_BAD_DATA_LINES = 10  # bad-data log lines per link; later ones are only coun
 RECV_BYTES = 65536
 MAGIC = (0xFD, 0xFE)  # MAVLink 2, MAVLink 1 frame starts
 STALL_S = 0.05  # s, a partial frame held this long while its link is quiet is a false start
+# the lockstep loop's phases, timed per step (simulator_summary.json "wall_us_per_step")
+PHASES = ("sense_encode", "send", "wait_replies", "decode_log_step")
+SPIN_S = 200e-6  # s, default: poll the links this long (yielding the CPU) before sleeping in poll()
 G_MG = 9.80665 / 1000.0  # m/s^2 per milli-g (HIL_STATE_QUATERNION accelerations)
 
 
@@ -130,9 +134,9 @@ def sensor_payload(time_usec: int, values: np.ndarray, fields_updated: int) -> b
 def controls_to_speeds(controls_1, controls_2, omega_max: float, out: np.ndarray) -> None:
     """Both vehicles' HIL_ACTUATOR_CONTROLS.controls -> rotor speed commands ``out`` (2, 8)
     [rad/s]: ``hil_codec.decode_actuator_controls`` (clip to [0, 1], times omega_max) in one call."""
-    c = np.array(controls_1[:8] + controls_2[:8], dtype=np.float64)
+    c = np.array((controls_1[:8], controls_2[:8]), dtype=np.float64)  # lists (pymavlink) or tuples (Reply)
     np.clip(c, 0.0, 1.0, out=c)
-    np.multiply(c, omega_max, out=out.reshape(16))  # out: C-contiguous (2, 8), so this is a view
+    np.multiply(c, omega_max, out=out)
 
 
 def gps_payload(frame) -> bytes:
@@ -140,6 +144,21 @@ def gps_payload(frame) -> bytes:
     t, g = encode_hil_gps(frame)
     lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix, sats = (int(c) for c in g)
     return _GPS.pack(t, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix, sats, 0, 0)
+
+
+CONTROLS_ID = mavlink.MAVLink_hil_actuator_controls_message.id  # 93 (< 256: one byte of the msgid)
+_CONTROLS = mavlink.MAVLink_hil_actuator_controls_message.unpacker  # <QQ16fB: time_usec, flags, controls, mode
+_CONTROLS_CRC_EXTRA = bytes((mavlink.MAVLink_hil_actuator_controls_message.crc_extra,))
+
+
+@dataclass(slots=True)
+class Reply:
+    """A HIL_ACTUATOR_CONTROLS decoded on the fast path (the fields ``_drain`` reads)."""
+
+    time_usec: int
+    flags: int
+    controls: tuple  # 16 floats (float32 values), 0..1 per motor
+    mode: int
 
 
 # ---------------------------------------------------------------------- one vehicle's link
@@ -187,19 +206,44 @@ class Link:
         except OSError as e:
             raise RunEnd(EXIT_LINK, f"{self.name}: link lost while sending ({e.strerror or e})") from None
 
-    def receive(self) -> None:
-        """Read what is there, parse it into ``inbox``; raises RunEnd when the peer closed."""
+    def receive(self) -> bool:
+        """Read what is there, parse it into ``inbox`` (True if bytes came); raises RunEnd when
+        the peer closed."""
         try:
             data = self.sock.recv(RECV_BYTES)
         except (BlockingIOError, InterruptedError):
-            return
+            return False
         except ConnectionResetError:
             raise RunEnd(EXIT_LINK, f"{self.name}: the autopilot closed the HIL link (connection reset)") from None
         except OSError as e:
             raise RunEnd(EXIT_LINK, f"{self.name}: link lost ({e.strerror or e})") from None
         if not data:
             raise RunEnd(EXIT_LINK, f"{self.name}: the autopilot closed the HIL link")
-        self._parse(data)
+        if data[0] == 0xFD and not self.holds_partial_frame():
+            data = self._fast_replies(data)
+        if data:
+            self._parse(data)
+        return True
+
+    def _fast_replies(self, data: bytes) -> bytes:
+        """Decode the leading whole, valid, unsigned MAVLink 2 HIL_ACTUATOR_CONTROLS frames of
+        ``data`` straight into ``inbox`` (pymavlink's parser costs ~17 us a message, this ~3);
+        returns the bytes from the first other frame on, for ``_parse``."""
+        i, n = 0, len(data)
+        while n - i >= 12 and data[i] == 0xFD and data[i + 2] == 0:
+            length = data[i + 1]
+            end = i + 12 + length
+            if data[i + 7] != CONTROLS_ID or data[i + 8] or data[i + 9] or length > _CONTROLS.size or end > n:
+                break
+            crc = x25crc(data[i + 1:i + 10 + length])
+            crc.accumulate(_CONTROLS_CRC_EXTRA)
+            if crc.crc != _CRC.unpack_from(data, end - 2)[0]:
+                break
+            payload = data[i + 10:i + 10 + length]
+            v = _CONTROLS.unpack(payload + bytes(_CONTROLS.size - length))
+            self.inbox.append(Reply(v[0], v[1], v[2:18], v[18]))
+            i = end
+        return data[i:]
 
     def _parse(self, data: bytes) -> None:
         """Feed received bytes to the pymavlink parser; good messages go to ``inbox``."""
@@ -281,8 +325,9 @@ def _f32_decimal(v: float) -> float:
 class HilServer:
     """The lockstep loop around one World: ``listen``, ``accept``, ``wait_ready``, ``run``."""
 
-    def __init__(self, cfg: WorldConfig, out_dir: Path | None, gate: bool = True):
+    def __init__(self, cfg: WorldConfig, out_dir: Path | None, gate: bool = True, spin_s: float = SPIN_S):
         self.cfg, self.out_dir, self.gate = cfg, out_dir, gate
+        self.spin_s = spin_s  # s of polling before sleeping on a reply (0: sleep at once)
         self.world = self.truth_log = None
         self.links: list[Link] = []
         self.listeners: list[socket.socket] = []
@@ -290,6 +335,7 @@ class HilServer:
         self.k = 0
         self.dt = world_truth(cfg).dt  # s, plant step
         self.loop_start = None  # perf_counter() when step 0 was sent
+        self.phase_s = [0.0, 0.0, 0.0, 0.0]  # s of wall time: PHASES of the lockstep loop
 
     # ------------------------------------------------------------ start
     def listen(self) -> None:
@@ -361,7 +407,7 @@ class HilServer:
         while inbox:
             m = inbox.popleft()
             tp = type(m)
-            if tp is mavlink.MAVLink_hil_actuator_controls_message:
+            if tp is Reply or tp is mavlink.MAVLink_hil_actuator_controls_message:
                 if m.time_usec == t_usec and m.flags & LOCKSTEP_FLAG:
                     return m
                 self._drop_reply(link, m, t_usec)
@@ -476,6 +522,16 @@ class HilServer:
         replies = [self._drain(links[0], t_usec), self._drain(links[1], t_usec)]
         if replies[0] is not None and replies[1] is not None:
             return replies
+        spin_until = time.perf_counter() + self.spin_s
+        while time.perf_counter() < spin_until:
+            # a sleeping process takes ~60 us to wake on a virtual machine, an autopilot ~40 us
+            # to answer: poll the links for a moment first, giving the CPU away between tries
+            for link in links:
+                if replies[link.index] is None and link.receive():
+                    replies[link.index] = self._drain(link, t_usec)
+            if replies[0] is not None and replies[1] is not None:
+                return replies
+            os.sched_yield()
         timeout = self.cfg.link_timeout_s
         deadline = time.monotonic() + timeout
         while replies[0] is None or replies[1] is None:
@@ -519,7 +575,10 @@ class HilServer:
             + (f" at {speed:g}x real time" if speed > 0 else ""))
         suite_frames = [s.frames for s in world.suites]  # the (1,) records World.sense fills
         values = np.zeros((2, 13), dtype="<f4")
+        phase = self.phase_s  # wall time per phase of the loop (summary: where the time goes)
+        clock = time.perf_counter
         while True:
+            t0 = clock()
             frames = world.sense()
             t_usec = int(frames[0]["time_usec"])
             flags = encode_hil_sensor_pair(suite_frames[0], suite_frames[1], values)  # hil_codec's numbers
@@ -533,9 +592,12 @@ class HilServer:
                 if flags[2 * i + 1]:  # GNSS sample due
                     data += fr.frame(gps_cls, gps_payload(frames[i]))
                 out.append(data + fr.frame(sensor_cls, sensor_payload(t_usec, values[i], flags[2 * i])))
+            t1 = clock()
             links[0].send(out[0])
             links[1].send(out[1])
+            t2 = clock()
             replies = self._wait_replies(k, t_usec, poller, by_fd)
+            t3 = clock()
             controls_to_speeds(replies[0].controls, replies[1].controls, omega_max, cmd)
             if k % DECIMATION == 0:
                 if not np.isfinite(plant.x).all():
@@ -546,6 +608,11 @@ class HilServer:
             world.step(cmd)
             k += 1
             self.k = k
+            t4 = clock()
+            phase[0] += t1 - t0
+            phase[1] += t2 - t1
+            phase[2] += t3 - t2
+            phase[3] += t4 - t3
             if speed > 0:
                 ahead = self.loop_start + k * dt / speed - time.perf_counter()
                 if ahead > 0.0005:
@@ -572,6 +639,7 @@ class HilServer:
             "real_time_factor": sim / wall if wall > 0 else None,
             "us_per_step": 1e6 * wall / self.k if self.k else None,
             "cpu_user_s": user, "cpu_system_s": sys_, "cpu_us_per_step": 1e6 * cpu / self.k if self.k else None,
+            "wall_us_per_step": {name: 1e6 * v / self.k if self.k else None for name, v in zip(PHASES, self.phase_s)},
             "truth_rows": 0 if self.truth_log is None else self.truth_log.n,
             "seed": self.cfg.seed, "gate": self.gate, "events": self.events,
             "dropped": {f"vehicle {l.index + 1}": {"bad_data_events": l.bad_events, "bad_data_bytes": l.bad_bytes,
@@ -607,6 +675,9 @@ def build_parser() -> argparse.ArgumentParser:
     pace.add_argument("--speed", type=float, help="target sim/wall time ratio (0: as fast as possible)")
     pace.add_argument("--realtime", action="store_true", help="same as --speed 1")
     ap.add_argument("--link-timeout", type=float, help="s, longest wait for a reply in the loop")
+    ap.add_argument("--spin-us", type=float, default=SPIN_S * 1e6,
+                    help="us to poll for the replies (yielding the CPU) before sleeping; 0: sleep at once "
+                         f"(default {SPIN_S * 1e6:g})")
     ap.add_argument("--start-timeout", type=float, help="s, longest wait for connections and ready heartbeats")
     return ap
 
@@ -644,7 +715,10 @@ def main(argv=None) -> int:
     except WorldConfigError as e:
         log(f"FAILED: {e}")
         return EXIT_USAGE
-    server = HilServer(cfg, args.out, gate=not args.no_gate)
+    if not 0.0 <= args.spin_us <= 1e5:
+        log(f"FAILED: --spin-us {args.spin_us:g}: allowed 0 .. 100000 us")
+        return EXIT_USAGE
+    server = HilServer(cfg, args.out, gate=not args.no_gate, spin_s=args.spin_us * 1e-6)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_signal)
     try:

@@ -35,7 +35,7 @@ def _rel(a: float, b: float) -> float:
 @pytest.mark.parametrize("base", ["tc1", "tc2"])
 def test_short_scenario_end_to_end_equals_slung_run(sitl, tmp_path, base):
     """tc1 cut to 3 s (hover start, leg 1) and tc2 cut to 3 s with its first waypoint (the
-    reference steps 10 m North at t = 0): exit 0, every output written, each indicator within
+    reference steps 10 m North at t = 0): exit 0, no numba core compiled by a child, every output written, each indicator within
     1e-9 relative of the in-process runner (measured: tc1 <= 2.4e-16, the last bit of a
     trapezoid sum; tc2 0), the logged time series equal to 1e-9, all five children gone and
     the ports free."""
@@ -46,11 +46,17 @@ def test_short_scenario_end_to_end_equals_slung_run(sitl, tmp_path, base):
         doc = json.loads((Path(__file__).resolve().parents[2] / "mission_files" / "tc2.json").read_text())
         ref = dict(doc["reference"], waypoints=doc["reference"]["waypoints"][:1])
         scen = short_scenario(tmp_path, "tc2", DURATION_S, "tc2cut", reference=ref)
+    t_start = time.time()
     r = sitl(scen, f"{base}cut")
     code = r.wait(STARTUP_S + 60.0)
     wall = time.monotonic() - r.t0
     assert code == 0, r.stderr()[-3000:]
     r.assert_clean()
+    # the children compiled nothing (the warm-up covers every core they call): a numba index
+    # written during the run means a process stalled the lockstep for seconds compiling
+    cache = Path(os.environ["NUMBA_CACHE_DIR"])
+    compiled = sorted(f.name for f in cache.rglob("*.nbi") if f.stat().st_mtime >= t_start)
+    assert len(compiled) == 0, f"compiled during the run: {compiled}"
     out = r.out
     for f in ("indicators.json", "timeseries.csv", "timeseries_columns.txt", "events.txt", "setpoints.csv",
               "sim/truth.csv", "sim/simulator_summary.json", "fig7_errors.png"):
