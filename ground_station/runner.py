@@ -161,8 +161,9 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     omega_max_true = float(truth.omega_max)
     dt = truth.dt
     pending = None  # the setpoints computed at the last formation step (setpoint_delay 1)
+    step_usec = round(dt * 1e6)  # HIL time_usec per plant step (2000)
     for k in range(n_steps + 1):
-        t = k * dt
+        t = (k * step_usec) * 1e-6  # s, from the step's time_usec as the autopilot process has it
         frames = world.sense()
         flags_1, gnss_1, flags_2, gnss_2 = encode_hil_sensor_pair(frame_arrays[0], frame_arrays[1], sensor_wire)
         ap1.on_hil_sensor(t, sensor_1, flags_1)

@@ -33,22 +33,23 @@ def _rel(a: float, b: float) -> float:
 
 
 @pytest.mark.parametrize("base", ["tc1", "tc2"])
-def test_short_scenario_end_to_end_equals_slung_run(sitl, tmp_path, base):
-    """tc1 cut to 3 s (hover start, leg 1) and tc2 cut to 3 s with its first waypoint (the
-    reference steps 10 m North at t = 0): exit 0, no numba core compiled by a child, every output written, each indicator within
-    1e-9 relative of the in-process runner (measured: tc1 <= 2.4e-16, the last bit of a
-    trapezoid sum; tc2 0), the logged time series equal to 1e-9, all five children gone and
-    the ports free."""
+def test_scenario_end_to_end_equals_slung_run(sitl, tmp_path, base):
+    """The whole of tc1 (50 s: gust, turbulence, the rotor fault injected over MAVLink at 28 s)
+    and tc2 cut to 3 s with its first waypoint (the reference steps 10 m North at t = 0): exit
+    0, no numba core compiled by a child, every output written, each indicator within 1e-9
+    relative of the in-process runner (measured: 0 for both; the states are bit-identical), the
+    logged time series equal to 1e-9, all five children gone and the ports free."""
+    duration_s = 50.0 if base == "tc1" else DURATION_S
     if base == "tc1":
-        scen = _scenario(tmp_path, DURATION_S, "tc1cut")
+        scen = _scenario(tmp_path, duration_s, "tc1full")
     else:
         from tests.integration.conftest import short_scenario
         doc = json.loads((Path(__file__).resolve().parents[2] / "mission_files" / "tc2.json").read_text())
         ref = dict(doc["reference"], waypoints=doc["reference"]["waypoints"][:1])
-        scen = short_scenario(tmp_path, "tc2", DURATION_S, "tc2cut", reference=ref)
+        scen = short_scenario(tmp_path, "tc2", duration_s, "tc2cut", reference=ref)
     t_start = time.time()
     r = sitl(scen, f"{base}cut")
-    code = r.wait(STARTUP_S + 60.0)
+    code = r.wait(STARTUP_S + 60.0 + 5.0 * duration_s)
     wall = time.monotonic() - r.t0
     assert code == 0, r.stderr()[-3000:]
     r.assert_clean()
@@ -67,16 +68,16 @@ def test_short_scenario_end_to_end_equals_slung_run(sitl, tmp_path, base):
     assert len(diffs) >= 9  # t_m, e_p_av, e_v_av, e_p_max, e_v_max, E_prop, two per-agent, power ratio, mean power
     worst = max(diffs, key=diffs.get)
     assert diffs[worst] <= REL_TOL, f"{worst}: sitl {sitl_ind[worst]!r} vs run {ref.indicators[worst]!r}"
-    # the time series: 301 formation rows (0..3 s at 100 Hz), truth equal to the runner's to 1e-9 m
+    # the time series: one row per formation step (100 Hz), truth equal to the runner's to 1e-9 m
     ts = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
-    assert ts.shape[0] == round(DURATION_S * 100) + 1
+    assert ts.shape[0] == round(duration_s * 100) + 1
     runner = ref.series.arrays()
     for col in ("r1", "r2", "v1", "v2", "r_l", "omega1", "r1_est", "a_sp2", "a_l1_2", "swing_est"):
         assert np.max(np.abs(ts[:, SLICES[col]].reshape(runner[col].shape) - runner[col])) <= 1e-9, col
     summary = json.loads((out / "sim" / "simulator_summary.json").read_text())
-    assert summary["steps"] == round(DURATION_S / 0.002) and summary["exit_code"] == 0
+    assert summary["steps"] == round(duration_s / 0.002) and summary["exit_code"] == 0
     # wall-time breakdown (printed with -s): start-up, lockstep loop, the rest (outputs, figures)
-    print(f"\nSITL {DURATION_S} s of {base}: wall {wall:.1f} s = start-up {sitl_ind['startup_s']:.1f} s + lockstep "
+    print(f"\nSITL {duration_s} s of {base}: wall {wall:.1f} s = start-up {sitl_ind['startup_s']:.1f} s + lockstep "
           f"{summary['wall_s']:.1f} s ({summary['real_time_factor']:.2f}x real time, simulator CPU "
           f"{summary['cpu_us_per_step']:.0f} us/step) + rest; worst indicator {worst} {diffs[worst]:.1e}")
 
