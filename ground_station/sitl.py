@@ -634,6 +634,11 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     (out / "processes.json").write_text(json.dumps(cpu, indent=1) + "\n")
     write_setpoints(out / "setpoints.csv", rec)
     ts = _series(out / "sim" / "truth.csv", rec, slots)
+    if s.stop == "mission_complete" and finished_at is not None:
+        # the mission ended at the stamp of the first Reference flagged finished (the launcher
+        # saw it some steps later): t_m and the series end there, as in slung run
+        finished_at = min(t for t, m in rec.data["reference"].items() if m.finished) * 1e-6
+        ts.n = int(np.searchsorted(ts.data[:ts.n, SLICES["t"].start], finished_at + 1e-9))
     d = ts.arrays()
     ok = np.isfinite(d["r_ref"][:, 0])
     if serve:
