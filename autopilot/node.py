@@ -100,6 +100,7 @@ class HilClient:
         self.framer = Framer(sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)  # one sequence for both packers
         self.frames = HilFrames()
         self.tag = tag
+        self.timeout_s = timeout_s
         self.spin_s = spin_s
         self.bad = 0
 
@@ -110,13 +111,23 @@ class HilClient:
         self.send_bytes(msg.pack(self.mav))
 
     def send_bytes(self, data: bytes) -> None:
-        self.sock.setblocking(True)
+        """Write ``data``: one non-blocking send when the socket buffer has room (always, in
+        lockstep), else waits for room, up to the link timeout."""
+        view = memoryview(data)
+        deadline = None
         try:
-            self.sock.sendall(data)
+            while view:
+                try:
+                    view = view[self.sock.send(view):]
+                except BlockingIOError:
+                    if deadline is None:
+                        deadline = time.monotonic() + self.timeout_s
+                    left = deadline - time.monotonic()
+                    if left <= 0:
+                        raise LinkLost(f"simulator link: the simulator read nothing for {self.timeout_s:g} s") from None
+                    select.select([], [self.sock], [], left)
         except OSError as e:
             raise LinkLost(f"simulator link: {e}") from None
-        finally:
-            self.sock.setblocking(False)
 
     def receive(self, timeout_s: float) -> list:
         """Messages that arrived within ``timeout_s`` (empty list on timeout): ``(msgid,
