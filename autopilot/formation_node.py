@@ -129,11 +129,15 @@ def main(argv=None) -> int:
     warm_up(a.agent, a.controller, values, a.unmatched)
     link = ZenohLink(a.namespace, ROLE_FORMATION_1 if a.agent == 1 else ROLE_FORMATION_2,
                      a.zenoh_base_port, a.zenoh_router, log_prefix=tag)
-    est = [link.inbox("estimate", i, Estimate.decode) for i in (1, 2)]
     ref_box = link.inbox("reference", None, Reference.decode)
     share_box = sp1_box = None
     if expect_share:
-        share_box, sp1_box = link.ordered_inboxes([("l1_share", 2, L1Share.decode), ("setpoint", 1, Setpoint.decode)])
+        # one subscriber for the share, node 1's setpoint (their order) and the estimates: its key
+        # expression matches them all, so separate estimate subscribers would take each sample twice
+        share_box, sp1_box, *est = link.ordered_inboxes([("l1_share", 2, L1Share.decode), ("setpoint", 1, Setpoint.decode),
+                                                         ("estimate", 1, Estimate.decode), ("estimate", 2, Estimate.decode)])
+    else:
+        est = [link.inbox("estimate", i, Estimate.decode) for i in (1, 2)]
     alive_token = declare_alive(link, f"formation{a.agent}")  # noqa: F841 (kept for the process's life)
     other = f"formation{3 - a.agent}"
     missing = wait_alive(link, [other], a.data_timeout)

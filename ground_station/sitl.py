@@ -132,8 +132,10 @@ class Recorder:
         for i in (1, 2):
             self._topic_of[key(namespace, "estimate", i)] = "estimate"
             self._topic_of[key(namespace, "setpoint", i)] = "setpoint"
-        self._sub = self.link.session.declare_subscriber(f"{key(namespace, 'reference')[:-len('reference')]}**",
-                                                         zenoh.handlers.FifoChannel(RECORDER_CAPACITY))
+        # one subscriber per topic (not the namespace's **): Zenoh then sends this process
+        # nothing it does not record (the L1 share)
+        self._subs = [self.link.session.declare_subscriber(k, zenoh.handlers.FifoChannel(RECORDER_CAPACITY))
+                      for k in self._topic_of]
         self._raw: dict[str, list[bytes]] = {t: [] for t in self.TOPICS}
         self._data: dict | None = None
         self._closed = False
@@ -142,9 +144,9 @@ class Recorder:
     def poll(self) -> None:
         """Move the queued samples into the raw record; decode the newest Reference (progress)."""
         last_ref = None
-        while (sample := self._sub.try_recv()) is not None:
-            topic = self._topic_of.get(str(sample.key_expr))
-            if topic is not None:
+        for sub in self._subs:
+            while (sample := sub.try_recv()) is not None:
+                topic = self._topic_of[str(sample.key_expr)]
                 raw = bytes(sample.payload.to_bytes())
                 self._raw[topic].append(raw)
                 if topic == "reference":
