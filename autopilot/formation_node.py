@@ -27,10 +27,12 @@ import argparse
 import signal
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from autopilot.formation_core import FormationNodeCore
+from autopilot.formation_log import write_record
 from autopilot.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
 from autopilot.zenoh_link import (ROLE_FORMATION_1, ROLE_FORMATION_2, SPIN_S, Inbox, ZenohLink, declare_alive,
                                   wait_alive)
@@ -106,6 +108,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="us a wait for Zenoh data polls (yielding the CPU) before it naps "
                          f"(default {NODE_SPIN_S * 1e6:g}; 0: nap at once)")
     ap.add_argument("--unmatched", choices=("dynamic", "static", "off"), default="dynamic")
+    ap.add_argument("--log", type=Path, default=None,
+                    help="at the end, write the messages of every step to this file (formation_log.py format): "
+                         "the setpoint sent, and on node 1 the estimates and reference it used")
     ap.add_argument("--drop-share-window", type=float, nargs=2, default=None, metavar=("START", "END"),
                     help="node 1 only, fault injection: withhold the L1 share for START <= t < END [s sim time]")
     return ap
@@ -165,6 +170,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     print(f"{tag} up: controller {a.controller}, namespace {a.namespace}", file=sys.stderr, flush=True)
+    record: list[bytes] | None = [] if a.log else None
     stamp = 0
     share_missing = False
     share_seen = False
@@ -221,6 +227,10 @@ def main(argv=None) -> int:
                                                            np.array([node.zeta, node.zeta_dot]), mode, seq).encode()))
             for topic, agent, payload in last_out:  # the share first, then the setpoint (wait_share relies on it)
                 link.publish(topic, agent, payload)
+            if record is not None:  # what this step used and sent (node 1 also the estimates and reference)
+                if a.agent == 1:
+                    record += (e1.encode(), e2.encode(), ref.encode())
+                record.append(last_out[-1][2])
             seq += 1
             stamp += PERIOD_USEC
     except Stopped as e:
@@ -229,7 +239,10 @@ def main(argv=None) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT):  # a second signal must not cut the clean-up short
             signal.signal(sig, signal.SIG_IGN)
         link.close()
-        print(f"{tag} stopped at t = {stamp / 1e6:.2f} s", file=sys.stderr, flush=True)
+        if record is not None:
+            write_record(a.log, record)
+        print(f"{tag} stopped at t = {stamp / 1e6:.2f} s" + (f"; {len(record)} messages in {a.log}" if record is not None
+                                                              else ""), file=sys.stderr, flush=True)
     return 0
 
 

@@ -43,6 +43,7 @@ MISSION_TIMEOUT_S = 1.5  # mavlink.io mission protocol: default timeout before r
 MISSION_ITEM_TIMEOUT_S = 0.25  # mavlink.io mission protocol: timeout waiting for a mission item
 MISSION_RETRIES = 5  # mavlink.io mission protocol: maximum retries
 COMMAND_TIMEOUT_S = 1.0  # s before COMMAND_LONG is resent (QGC / MAVSDK use about 1 s)
+RECV_BUFFER_BYTES = 4 << 20  # asked for the GCS socket (the kernel caps it at net.core.rmem_max)
 COMMAND_RETRIES = 5
 HEARTBEAT_PERIOD_S = 1.0  # GCS heartbeat rate 1 Hz (mavlink.io heartbeat service)
 STATUSTEXT_KEEP = 20  # last STATUSTEXT lines kept per vehicle
@@ -141,6 +142,9 @@ class GroundStation:
                  compid: int = GCS_COMPID, vehicle_host: str = "127.0.0.1",
                  vehicle_port_base: int = VEHICLE_PORT_BASE, heartbeat: bool = True):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # room for a few seconds of two vehicles' telemetry between two reads (each small datagram
+        # costs ~1 KiB of the buffer: Linux's default ~208 KiB fills in under a second at 4x real time)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER_BYTES)
         try:
             self.sock.bind((host, port))
         except OSError as e:

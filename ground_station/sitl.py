@@ -4,16 +4,17 @@ Starts the lockstep simulator, two autopilots and two formation nodes as separat
 processes, then acts as the ground station over MAVLink (UDP 14550): waits for both
 vehicles, enables failure injection (SYS_FAILURE_EN), uploads the scenario's mission to both,
 schedules the scenario's faults (MAV_CMD_INJECT_FAILURE with the activation time in param5),
-arms both and starts the mission. It records the formation traffic on Zenoh (estimates,
-setpoints, reference) while the simulator writes the truth; at the end it writes the same
-outputs as ``slung run`` and stops every process. If a process dies, the others are stopped
+arms both and starts the mission. It follows the mission's Reference on Zenoh while the
+simulator writes the truth and the formation nodes log the estimates and setpoints of every
+step (``logs/formation<a>.msgs``); at the end it stops every process and writes the same
+outputs as ``slung run``. If a process dies, the others are stopped
 and the command fails naming it; Ctrl-C stops everything. ``--serve`` starts the processes
 holding the formation at the scenario's start and waits for any ground station (SIGINT ends it
 and writes the outputs of what was flown).
 
 Besides ``slung run``'s outputs the run folder holds ``world.json`` (the simulator's world
 file), ``logs/<process>.log``, ``pids.json`` (each child's pid), ``sim/`` (truth.csv and the
-simulator's summary) and ``setpoints.csv`` (every formation Setpoint recorded on Zenoh: stamp,
+simulator's summary) and ``setpoints.csv`` (every formation Setpoint of the nodes' logs: stamp,
 agent, mode 0 L1 / 1 BASELINE / 2 HOVER, acceleration and L1 part [m/s^2], swing [rad, rad/s]).
 
 Test / fault-injection hook: the environment variable ``SLUNG_SITL_EXTRA_ARGS`` holds a JSON
@@ -39,6 +40,7 @@ import numpy as np
 import zenoh
 
 from autopilot.messages import Estimate, Reference, Setpoint
+from autopilot.formation_log import read_record
 from autopilot.messages import key
 from autopilot.zenoh_link import ROLE_GROUND, ZenohLink, wait_alive
 from ground_station.indicators import compute_indicators
@@ -114,64 +116,64 @@ def world_config(s: Scenario, seed: int, ports: Ports, duration_s: float | None,
             "speed": speed}
 
 
-RECORDER_CAPACITY = 1 << 17  # samples queued between two polls (50 ms): ~10 s of traffic at 10x real time
+RECORDER_CAPACITY = 1 << 16  # References queued between two polls (50 ms): minutes of traffic at 10x real time
 
 
 class Recorder:
-    """Collects the Zenoh formation traffic by stamp (a ground-station observer on the session).
+    """The formation traffic of a run by stamp: the Reference live from Zenoh (progress, the
+    mission's end), and after the run the estimates and setpoints from the formation nodes'
+    logs (``autopilot/formation_log.py``): listening to every sample on Zenoh would cost the
+    two lockstep cores ~10 % of a core.
 
     Samples queue on Zenoh's side (a FIFO handler: no Python runs on Zenoh's threads) and are
-    kept as raw bytes by :meth:`poll`; they are decoded once, after the run (``data``), so that
-    recording costs the lockstep's two cores next to nothing."""
+    kept as raw bytes by :meth:`poll`; they are decoded once, after the run (``data``)."""
 
-    TOPICS = {"estimate": Estimate, "setpoint": Setpoint, "reference": Reference}
-
-    def __init__(self, namespace: str, base_port: int):
+    def __init__(self, namespace: str, base_port: int, logs: list[Path]):
         self.link = ZenohLink(namespace, ROLE_GROUND, base_port, log_prefix="[sitl]")
-        self._topic_of = {key(namespace, "reference"): "reference"}
-        for i in (1, 2):
-            self._topic_of[key(namespace, "estimate", i)] = "estimate"
-            self._topic_of[key(namespace, "setpoint", i)] = "setpoint"
-        # one subscriber per topic (not the namespace's **): Zenoh then sends this process
-        # nothing it does not record (the L1 share)
-        self._subs = [self.link.session.declare_subscriber(k, zenoh.handlers.FifoChannel(RECORDER_CAPACITY))
-                      for k in self._topic_of]
-        self._raw: dict[str, list[bytes]] = {t: [] for t in self.TOPICS}
+        self.logs = logs
+        self._sub = self.link.session.declare_subscriber(key(namespace, "reference"),
+                                                         zenoh.handlers.FifoChannel(RECORDER_CAPACITY))
+        self._raw: list[bytes] = []
         self._data: dict | None = None
         self._closed = False
         self.latest_reference: Reference | None = None
 
     def poll(self) -> None:
-        """Move the queued samples into the raw record; decode the newest Reference (progress)."""
-        last_ref = None
-        for sub in self._subs:
-            while (sample := sub.try_recv()) is not None:
-                topic = self._topic_of[str(sample.key_expr)]
-                raw = bytes(sample.payload.to_bytes())
-                self._raw[topic].append(raw)
-                if topic == "reference":
-                    last_ref = raw
-        if last_ref is not None:
+        """Move the queued References into the raw record; decode the newest (progress)."""
+        n = len(self._raw)
+        while (sample := self._sub.try_recv()) is not None:
+            self._raw.append(bytes(sample.payload.to_bytes()))
+        if len(self._raw) > n:
             try:
-                self.latest_reference = Reference.decode(last_ref)
+                self.latest_reference = Reference.decode(self._raw[-1])
             except ValueError:
                 pass
 
     @property
     def data(self) -> dict:
         """{"estimate": {(agent, stamp): Estimate}, "setpoint": {(agent, stamp): Setpoint},
-        "reference": {stamp: Reference}} of everything recorded (undecodable samples skipped)."""
+        "reference": {stamp: Reference}} of everything recorded (undecodable samples skipped;
+        a missing log, from a node that did not end normally, gives no entries)."""
         if self._data is None:
             if not self._closed:
                 self.poll()
-            out = {t: {} for t in self.TOPICS}
-            for topic, cls in self.TOPICS.items():
-                for raw in self._raw[topic]:
-                    try:
-                        m = cls.decode(raw)
-                    except ValueError:
-                        continue
-                    out[topic][m.time_usec if topic == "reference" else (m.agent, m.time_usec)] = m
+            out = {"estimate": {}, "setpoint": {}, "reference": {}}
+            for raw in self._raw:
+                try:
+                    m = Reference.decode(raw)
+                except ValueError:
+                    continue
+                out["reference"][m.time_usec] = m
+            for path in self.logs:
+                if not path.exists():
+                    continue
+                for m in read_record(path):
+                    if isinstance(m, Reference):
+                        out["reference"].setdefault(m.time_usec, m)
+                    elif isinstance(m, Estimate):
+                        out["estimate"][(m.agent, m.time_usec)] = m
+                    elif isinstance(m, Setpoint):
+                        out["setpoint"][(m.agent, m.time_usec)] = m
             self._data = out
         return self._data
 
@@ -513,6 +515,7 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
         if progress:
             print(f"[sitl] compiled in {took:.0f} s", file=sys.stderr, flush=True)
     wall0 = time.perf_counter()
+    formation_logs = [out / "logs" / f"formation{a}.msgs" for a in (1, 2)]
     procs = Processes(out, profile)
     rec = None
     events = []
@@ -541,9 +544,10 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                         + common + (["--serve"] if serve else []) + extra.get(f"autopilot{i + 1}", []))
         for a in (1, 2):
             procs.start(f"formation{a}", ["autopilot.formation_node", "--agent", str(a), "--controller", controller,
-                                          "--separation", *map(str, s.separation_ned_m)] + common
+                                          "--separation", *map(str, s.separation_ned_m),
+                                          "--log", str(formation_logs[a - 1])] + common
                         + extra.get(f"formation{a}", []))
-        rec = Recorder(namespace, ports.zenoh)
+        rec = Recorder(namespace, ports.zenoh, formation_logs)
         if main_thread:  # a native library must not have taken Ctrl-C away from us
             signal.signal(signal.SIGINT, on_term)
         with GroundStation(port=ports.gcs, vehicle_port_base=ports.local(0)) as gcs:

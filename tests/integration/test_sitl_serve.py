@@ -60,6 +60,9 @@ class PlainGcs:
     def __init__(self, run: SitlRun):
         self.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{run.ports.gcs}", source_system=255,
                                                source_component=190, dialect="common")
+        # two vehicles' telemetry at 4x real time fills Linux's default 208 KiB (~1 KiB a datagram)
+        # in under a second of not reading: a reply arriving then would be dropped
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
         self.addr = {s: ("127.0.0.1", run.ports.local(s - 1)) for s in (1, 2)}
 
     def send(self, sysid: int, msg) -> None:
@@ -117,7 +120,13 @@ class PlainGcs:
         assert ack is not None, f"vehicle {sysid}: no COMMAND_ACK for {command}"
         return ack.result
 
+    def drain(self) -> None:
+        """Read and drop what is queued (old telemetry), so a reply is not behind it."""
+        while self.conn.recv_match(blocking=False) is not None:
+            pass
+
     def param_set(self, sysid: int, name: str, value: float) -> float:
+        self.drain()
         self.send(sysid, mav.MAVLink_param_set_message(sysid, 1, name.encode(), value,
                                                        mav.MAV_PARAM_TYPE_REAL32))
         m = self.recv(sysid, "PARAM_VALUE", 5.0, cond=lambda m: m.param_id == name)
