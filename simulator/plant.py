@@ -18,8 +18,7 @@ import math
 import numpy as np
 
 from simulator import layout
-from simulator.dynamics import (AUX_CABLE_FORCE, AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_SIZE,
-                                AUX_SPECIFIC_FORCE, AUX_SPECIFIC_FORCE_NED, AUX_ANGULAR_ACCEL, AUX_THRUST, AUX_TORQUE,
+from simulator.dynamics import (AUX_CABLE_FORCE, AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_SPECIFIC_FORCE, AUX_SPECIFIC_FORCE_NED, AUX_ANGULAR_ACCEL, AUX_THRUST, AUX_TORQUE,
                                 derivative)
 from simulator.integrator import patch_rotor_rates, rk4_step
 from simulator.truth import TRUTH, Truth, plant_record
