@@ -38,6 +38,8 @@ def main() -> None:
     print(f"lockstep: {args.seconds:.0f} s simulated in {lockstep:.2f} s wall; simulator CPU "
           f"{summary['cpu_us_per_step']:.0f} us per step; whole command {total:.1f} s")
     print("simulator's loop, wall us per step: " + ", ".join(f"{k} {v:.0f}" for k, v in summary["wall_us_per_step"].items()))
+    print("whole step, wall us, by k mod 5 (0: the formation step): "
+          + ", ".join(f"{v:.0f}" for v in summary["wall_us_per_step_by_k_mod_5"]))
     for n, lines in phases.items():
         print(f"{n}'s loop, wall us per HIL step: " + (lines[-1].split("wall us per step: ")[-1] if lines else "-"))
     print("CPU per process over the whole run (user + system, s):")

@@ -105,6 +105,8 @@ class HilServer:
         self.dt = world_truth(cfg).dt  # s, plant step
         self.loop_start = None  # perf_counter() when step 0 was sent
         self.phase_s = [0.0, 0.0, 0.0, 0.0]  # s of wall time: PHASES of the lockstep loop
+        self.slot_s = [0.0] * DECIMATION  # s of wall time of whole steps, by k mod 5 (0: formation step)
+        self.slot_n = [0] * DECIMATION
 
     # ------------------------------------------------------------ start
     def listen(self) -> None:
@@ -345,6 +347,8 @@ class HilServer:
         suite_frames = [s.frames for s in world.suites]  # the (1,) records World.sense fills
         values = np.zeros((2, 13), dtype="<f4")
         phase = self.phase_s  # wall time per phase of the loop (summary: where the time goes)
+        by_slot, by_slot_n = self.slot_s, self.slot_n
+        t_prev = 0.0
         clock = time.perf_counter
         while True:
             t0 = clock()
@@ -382,6 +386,10 @@ class HilServer:
             phase[1] += t2 - t1
             phase[2] += t3 - t2
             phase[3] += t4 - t3
+            if k > 1:  # the previous step, start to start, by its place in the formation period
+                by_slot[(k - 2) % DECIMATION] += t0 - t_prev
+                by_slot_n[(k - 2) % DECIMATION] += 1
+            t_prev = t0
             if speed > 0:
                 ahead = self.loop_start + k * dt / speed - time.perf_counter()
                 if ahead > 0.0005:
@@ -409,6 +417,7 @@ class HilServer:
             "us_per_step": 1e6 * wall / self.k if self.k else None,
             "cpu_user_s": user, "cpu_system_s": sys_, "cpu_us_per_step": 1e6 * cpu / self.k if self.k else None,
             "wall_us_per_step": {name: 1e6 * v / self.k if self.k else None for name, v in zip(PHASES, self.phase_s)},
+            "wall_us_per_step_by_k_mod_5": [1e6 * v / n if n else None for v, n in zip(self.slot_s, self.slot_n)],
             "truth_rows": 0 if self.truth_log is None else self.truth_log.n,
             "seed": self.cfg.seed, "gate": self.gate, "events": self.events,
             "dropped": {f"vehicle {l.index + 1}": {"bad_data_events": l.bad_events, "bad_data_bytes": l.bad_bytes,
