@@ -15,7 +15,11 @@ deterministic), or when neither arrives within
 ``--share-timeout`` s (node 1 silent; ``--data-timeout`` for the first step, start-up). With
 ``--controller baseline`` node 2 expects no share. Without estimates or reference the node
 publishes nothing and the autopilot holds position on its own (see ``autopilot/node.py``).
-Each fallback and each recovery is one log line.
+Each fallback and each recovery is one log line. The setpoint of stamp t_k is applied by the
+autopilots from t_k + FORM_SP_DELAY x 10 ms (``autopilot/node.py``), so the node has the next
+period's inner-loop steps to compute it. ``--log FILE`` writes, at the end, the messages every
+step used and sent (``autopilot/formation_log.py``; the SITL launcher builds its time series
+from them).
 
 Fault injection for tests (deterministic, simulation time): ``--drop-share-window START END``
 makes node 1 withhold the L1 share for the stamps START <= t < END [s] (a cut of Agent 1's L1
