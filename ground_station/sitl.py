@@ -593,7 +593,10 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                     gcs.mission_start(sysid)
                 last_print = -10.0
                 while _outcome(procs, started=True) is None:
-                    gcs.poll(0.05)
+                    # sleep, then read what came: a process blocked on the socket would be woken
+                    # by every telemetry datagram (a wake-up costs the busy cores ~50 us)
+                    time.sleep(0.05)
+                    gcs.poll(0.0)
                     rec.poll()
                     ref = rec.latest_reference
                     if ref is not None:
