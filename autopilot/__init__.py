@@ -8,6 +8,15 @@ import os as _os
 import pathlib as _pathlib
 
 
+NUMBA_PACKAGES = ("autopilot", "simulator", "ground_station")  # the packages whose sources key the cache
+
+
+def numba_source_files() -> list:
+    """The source files of NUMBA_PACKAGES, in a fixed order (what the cache folder is keyed on)."""
+    root = _pathlib.Path(__file__).resolve().parent.parent
+    return [f for name in NUMBA_PACKAGES for f in sorted((root / name).glob("*.py"))]
+
+
 def _numba_cache_dir() -> str:
     """A numba cache folder keyed by the sources of both numeric packages.
 
@@ -17,11 +26,9 @@ def _numba_cache_dir() -> str:
     kernels that call the others) makes any edit start from a fresh cache. (The same few lines
     sit in both numeric packages' ``__init__``: neither may import the other.)
     """
-    root = _pathlib.Path(__file__).resolve().parent.parent
     h = _hashlib.sha1()
-    for name in ("autopilot", "simulator", "ground_station"):
-        for f in sorted((root / name).glob("*.py")):
-            h.update(f.name.encode() + f.read_bytes())
+    for f in numba_source_files():
+        h.update(f.name.encode() + f.read_bytes())
     base = _pathlib.Path(_os.environ.get("XDG_CACHE_HOME", _pathlib.Path.home() / ".cache"))
     return str(base / "slung" / "numba" / h.hexdigest()[:16])
 

@@ -36,7 +36,11 @@ FAST_IN = {SENSOR.id: SENSOR, GPS.id: GPS}
 SENSOR_VALUES_OFFSET = 8
 _SENSOR_TAIL = struct.Struct("<IB")
 _CONTROLS_HEAD = struct.Struct("<QQ")  # time_usec, flags; then controls float32[16], mode u8
-assert SENSOR.ordered_fieldnames[1] == "xacc" and SENSOR.ordered_fieldnames[13] == "temperature"
+# the values' field names in wire order (the order of autopilot.hil_decode): HIL_SENSOR xacc ..
+# temperature, HIL_GPS lat .. satellites_visible
+SENSOR_FIELDS = tuple(SENSOR.ordered_fieldnames[1:14])
+GPS_FIELDS = tuple(GPS.ordered_fieldnames[1:13])
+assert SENSOR_FIELDS[0] == "xacc" and SENSOR_FIELDS[-1] == "temperature" and GPS_FIELDS[-1] == "satellites_visible"
 assert CONTROLS.unpacker.format == "<QQ16fB"
 
 

@@ -68,6 +68,12 @@ def l1_step(x, xhat, s, sig, u, Gad, Ad, PhiBm, PhiB, Phic, Gamc, Cc, Dc):
 
 
 @njit(cache=True)
+def _block(mats, o, rows, cols):
+    """The (rows, cols) matrix stored flat (C order) in mats from offset o, and the next offset."""
+    return mats[o:o + rows * cols].reshape((rows, cols)), o + rows * cols
+
+
+@njit(cache=True)
 def l1_step_packed(x, started, state, mats, n, m, ns):
     """``L1Channel.step`` on the packed blocks: state (2 n + ns + m,) = [x_hat, s, sigma, u],
     mats = the eight matrices of :func:`l1_step` in its argument order, flattened (C order);
@@ -75,22 +81,14 @@ def l1_step_packed(x, started, state, mats, n, m, ns):
     xhat = state[0:n]
     if not started:
         xhat[:] = x  # Eq. (35): x_hat(0) = x_0
-    o = 0
-    Gad = mats[o:o + n * n].reshape((n, n))
-    o += n * n
-    Ad = mats[o:o + n * n].reshape((n, n))
-    o += n * n
-    PhiBm = mats[o:o + n * m].reshape((n, m))
-    o += n * m
-    PhiB = mats[o:o + n * n].reshape((n, n))
-    o += n * n
-    Phic = mats[o:o + ns * ns].reshape((ns, ns))
-    o += ns * ns
-    Gamc = mats[o:o + ns * n].reshape((ns, n))
-    o += ns * n
-    Cc = mats[o:o + m * ns].reshape((m, ns))
-    o += m * ns
-    Dc = mats[o:o + m * n].reshape((m, n))
+    Gad, o = _block(mats, 0, n, n)
+    Ad, o = _block(mats, o, n, n)
+    PhiBm, o = _block(mats, o, n, m)
+    PhiB, o = _block(mats, o, n, n)
+    Phic, o = _block(mats, o, ns, ns)
+    Gamc, o = _block(mats, o, ns, n)
+    Cc, o = _block(mats, o, m, ns)
+    Dc, o = _block(mats, o, m, n)
     l1_step(x, xhat, state[n:n + ns], state[n + ns:2 * n + ns], state[2 * n + ns:2 * n + ns + m],
             Gad, Ad, PhiBm, PhiB, Phic, Gamc, Cc, Dc)
 

@@ -46,7 +46,8 @@ from autopilot.commands import Arm, CommandHandler, InjectFailure, SetMode, Star
 from autopilot.formation_core import FormationCore  # noqa: E402
 from autopilot.gcs_link import GcsLink, VehicleStatus  # noqa: E402
 from autopilot.hil_decode import decode_hil_gps  # noqa: E402
-from autopilot.hil_wire import SENSOR, Framer, HilFrames, gps_fields, sensor_fields  # noqa: E402
+from autopilot.hil_wire import (GPS_FIELDS, SENSOR, SENSOR_FIELDS, Framer, HilFrames, gps_fields,  # noqa: E402
+                                sensor_fields)
 from autopilot.messages import Estimate, Reference, Setpoint  # noqa: E402
 from autopilot.mission import CMD_PAYLOAD_MASS, MissionExecutor  # noqa: E402
 from autopilot.mission_protocol import MissionProtocol  # noqa: E402
@@ -55,11 +56,6 @@ from autopilot.param_server import ParamServer  # noqa: E402
 from autopilot.vehicle import VehicleAutopilot  # noqa: E402
 from autopilot.zenoh_link import ZenohLink, declare_alive, wait_alive  # noqa: E402
 
-# HIL_SENSOR / HIL_GPS fields in the order the decoders take them (MAVLink common.xml)
-SENSOR_FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag",
-                 "abs_pressure", "diff_pressure", "pressure_alt", "temperature")
-GPS_FIELDS = ("lat", "lon", "alt", "eph", "epv", "vel", "vn", "ve", "vd", "cog", "fix_type",
-              "satellites_visible")
 SIM_COMPONENT = 25  # MAV_COMP_ID_USER1: the simulated hardware on the HIL link
 SENSOR_ID = SENSOR.id
 ARMED_FLAGS = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # HIL_ACTUATOR_CONTROLS.mode

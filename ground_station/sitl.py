@@ -40,6 +40,7 @@ import numpy as np
 import zenoh
 
 from autopilot.messages import Estimate, Reference, Setpoint
+from autopilot import numba_source_files
 from autopilot.formation_log import read_record
 from autopilot.messages import key
 from autopilot.zenoh_link import ROLE_GROUND, ZenohLink, wait_alive
@@ -433,12 +434,10 @@ def _source_stamps() -> str:
     """What numba's cache index checks of every source file (name, mtime, size), as one text:
     a cache filled before a file was touched (a checkout, an edit) is stale for numba even if
     the folder (keyed on the contents) is the same."""
-    root = Path(__file__).resolve().parent.parent
     lines = []
-    for name in ("autopilot", "simulator", "ground_station"):
-        for f in sorted((root / name).glob("*.py")):
-            st = f.stat()
-            lines.append(f"{name}/{f.name} {st.st_mtime_ns} {st.st_size}")
+    for f in numba_source_files():
+        st = f.stat()
+        lines.append(f"{f.parent.name}/{f.name} {st.st_mtime_ns} {st.st_size}")
     return "\n".join(lines) + "\n"
 
 

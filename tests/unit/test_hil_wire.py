@@ -10,14 +10,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from autopilot.hil_decode import decode_hil_gps, decode_hil_sensor  # noqa: E402
-from autopilot.hil_wire import GPS, SENSOR, Framer, HilFrames, gps_fields, sensor_fields  # noqa: E402
+from autopilot.hil_wire import (GPS, GPS_FIELDS, SENSOR, SENSOR_FIELDS, Framer, HilFrames, gps_fields,  # noqa: E402
+                                sensor_fields)
 
 pytestmark = pytest.mark.unit
-
-SENSOR_FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag",
-                 "abs_pressure", "diff_pressure", "pressure_alt", "temperature")
-GPS_FIELDS = ("lat", "lon", "alt", "eph", "epv", "vel", "vn", "ve", "vd", "cog", "fix_type", "satellites_visible")
 
 
 def _sim_packer():
@@ -77,14 +73,10 @@ def test_sensor_and_gps_decode_as_pymavlink_split_anywhere():
                 t, v, flags = sensor_fields(o[1])
                 assert t == m.time_usec and flags == m.fields_updated
                 assert np.array_equal(v, np.array([getattr(m, f) for f in SENSOR_FIELDS], dtype=np.float32))
-                # and the autopilot's decoding of them is the one the slow path gives
-                assert decode_hil_sensor(v)["pressure"] == decode_hil_sensor(
-                    np.array([getattr(m, f) for f in SENSOR_FIELDS], dtype=np.float32))["pressure"]
             else:
                 assert o[0] == GPS.id
                 t, g = gps_fields(o[1])
                 assert t == m.time_usec and list(g) == [getattr(m, f) for f in GPS_FIELDS]
-                assert decode_hil_gps(g)["lat"] == decode_hil_gps([getattr(m, f) for f in GPS_FIELDS])["lat"]
 
 
 def test_other_and_corrupted_frames_go_through_pymavlink_in_order():
