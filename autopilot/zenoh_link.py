@@ -36,12 +36,14 @@ def zenoh_config(role: int, base_port: int, router: str | None = None, host: str
 
 
 SPIN_S = 200e-6  # s, default: a wait polls (yielding the CPU) this long before it blocks
+TICK_S = 0.02  # s (wall): a blocked wait wakes this often to look at its deadline
+RING = 256  # samples a channel holds for its reader (the oldest go first; Zenoh never blocks on it)
 
 
 class Inbox:
     """Messages of one topic kept by their ``time_usec`` stamp; ``wait(stamp)`` for one.
 
-    Fed by a :class:`Channel` (Zenoh's thread decodes and stores; the owner's thread waits)."""
+    Fed by a :class:`Channel` (the owner's thread takes the samples from Zenoh's queue)."""
 
     def __init__(self, name: str, decode, keep: int = 64, log_prefix: str = ""):
         self.name = name
@@ -54,8 +56,7 @@ class Inbox:
         self.channel: Channel | None = None
 
     def put(self, payload: bytes) -> None:
-        """Decode one sample and keep it by its stamp (a bad one is dropped with a log line).
-        Called with the channel's lock held."""
+        """Decode one sample and keep it by its stamp (a bad one is dropped with a log line)."""
         try:
             msg = self._decode(payload)
         except MessageError as e:
@@ -70,73 +71,91 @@ class Inbox:
                 del self._by_stamp[s]
 
     def has(self, stamp: int) -> bool:
+        """Whether the message stamped ``stamp`` is here (what Zenoh has queued included)."""
+        self.channel.pump()
         return stamp in self._by_stamp
 
     def take(self, stamp: int):
         """The message stamped ``stamp`` (removed), or None."""
-        with self.channel.cond:
-            return self._by_stamp.pop(stamp, None)
+        self.channel.pump()
+        return self._by_stamp.pop(stamp, None)
 
     def wait(self, stamp: int, timeout_s: float, spin_s: float = SPIN_S):
         """The message stamped ``stamp`` (us), or None after ``timeout_s`` of wall time."""
         if self.channel.wait_until(lambda: stamp in self._by_stamp, timeout_s, spin_s):
-            return self.take(stamp)
+            return self._by_stamp.pop(stamp)
         return None
 
 
 class Channel:
-    """One Zenoh subscriber feeding inboxes by key expression. Several inboxes on one channel
-    see their samples in the order one publisher sent them (zenoh-python runs separate
-    subscribers' callbacks on separate threads, which may reorder two keys)."""
+    """One Zenoh subscriber feeding inboxes by key expression, in the order one publisher sent
+    them (node 2 relies on it). Zenoh's threads only queue the samples (a ring handler: no
+    Python runs on them, no GIL handoff per sample); the owner's thread moves them into the
+    inboxes when it looks (``pump``) or waits (``wait_until``)."""
 
-    def __init__(self, session, key_expr: str, boxes: list[Inbox]):
+    def __init__(self, session, key_expr: str, boxes: list[Inbox], tick_key: str):
         self._route = {b.name: b for b in boxes}
-        self.cond = threading.Condition()
         for b in boxes:
             b.channel = self
-        self._sub = session.declare_subscriber(key_expr, self._on_sample)
+        self.tick_key = tick_key  # a key this subscriber matches: the session's ticks wake its waits
+        self._sub = session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(RING))
 
-    def _on_sample(self, sample) -> None:
-        box = self._route.get(str(sample.key_expr))
-        if box is not None:
-            payload = bytes(sample.payload.to_bytes())
-            with self.cond:
-                box.put(payload)
-                self.cond.notify_all()
+    def _store(self, sample) -> None:
+        payload = sample.payload.to_bytes()
+        if payload:  # an empty payload is a tick (see ZenohLink)
+            box = self._route.get(str(sample.key_expr))
+            if box is not None:
+                box.put(bytes(payload))
+
+    def pump(self) -> None:
+        """Move what Zenoh has queued into the inboxes."""
+        while (sample := self._sub.try_recv()) is not None:
+            self._store(sample)
 
     def wait_until(self, ready, timeout_s: float, spin_s: float = SPIN_S) -> bool:
         """Until ``ready()`` (True) or ``timeout_s`` of wall time (False). The first ``spin_s``
-        poll with ``os.sched_yield`` between looks (on a virtual machine a blocked thread takes
-        ~60 us to wake: a Zenoh hop to a polling receiver is ~90 us, to a blocked one ~160 us);
-        then the wait blocks on the channel's condition (no CPU while idle)."""
+        poll Zenoh's queue with ``os.sched_yield`` between looks (on a virtual machine a blocked
+        thread takes ~60 us to wake: a Zenoh hop to a polling receiver is ~60 us, to a blocked
+        one ~110 us); then the wait blocks in Zenoh's queue (no CPU, the GIL released), woken by
+        a sample or by the session's tick every TICK_S (the deadline's resolution)."""
+        self.pump()
         if ready():
             return True
         start = time.perf_counter()
         spin_until = start + min(spin_s, timeout_s)
         while time.perf_counter() < spin_until:
-            os.sched_yield()  # releases the GIL: Zenoh's thread can deliver
-            if ready():
-                return True
+            os.sched_yield()
+            sample = self._sub.try_recv()
+            if sample is not None:
+                self._store(sample)
+                self.pump()
+                if ready():
+                    return True
         deadline = start + timeout_s
-        with self.cond:
-            while not ready():
-                left = deadline - time.perf_counter()
-                if left <= 0.0:
-                    return False
-                self.cond.wait(left)
+        while not ready():
+            if time.perf_counter() >= deadline:
+                return False
+            self._store(self._sub.recv())
+            self.pump()
         return True
 
 
 class ZenohLink:
-    """One process's Zenoh session with its publishers and inboxes."""
+    """One process's Zenoh session with its publishers and inboxes.
+
+    A daemon thread puts an empty sample on each channel's key every TICK_S, delivered inside
+    this session only (``Locality.SESSION_LOCAL``), so that a wait blocked in Zenoh's queue
+    looks at its deadline; receivers take empty payloads for ticks."""
 
     def __init__(self, namespace: str, role: int, base_port: int, router: str | None = None,
                  log_prefix: str = ""):
         self.namespace = namespace
         self.session = zenoh.open(zenoh_config(role, base_port, router))
         self._pubs: dict[str, zenoh.Publisher] = {}
-        self._subs = []
+        self._subs: list[Channel] = []
         self._log = log_prefix
+        self._closing = threading.Event()
+        self._ticker: threading.Thread | None = None
 
     def publish(self, topic: str, agent: int | None, payload: bytes) -> None:
         k = key(self.namespace, topic, agent)
@@ -145,10 +164,25 @@ class ZenohLink:
             pub = self._pubs[k] = self.session.declare_publisher(k)
         pub.put(payload)
 
+    def _channel(self, key_expr: str, boxes: list[Inbox], tick_key: str) -> None:
+        self._subs.append(Channel(self.session, key_expr, boxes, tick_key))
+        if self._ticker is None:
+            self._ticker = threading.Thread(target=self._tick, name="zenoh-tick", daemon=True)
+            self._ticker.start()
+
+    def _tick(self) -> None:
+        local = zenoh.Locality.SESSION_LOCAL
+        while not self._closing.wait(TICK_S):
+            for ch in list(self._subs):
+                try:
+                    self.session.put(ch.tick_key, b"", allowed_destination=local)
+                except Exception:  # the session closing under us: stop ticking
+                    return
+
     def inbox(self, topic: str, agent: int | None, decode) -> Inbox:
         """An inbox of one topic on its own subscriber."""
         box = Inbox(key(self.namespace, topic, agent), decode, log_prefix=self._log)
-        self._subs.append(Channel(self.session, box.name, [box]))
+        self._channel(box.name, [box], box.name)
         return box
 
     def ordered_inboxes(self, topics) -> list[Inbox]:
@@ -156,10 +190,13 @@ class ZenohLink:
         arrive in the order one publisher sent them (node 2 relies on it: node 1 publishes the
         L1 share before its setpoint)."""
         boxes = [Inbox(key(self.namespace, t, a), dec, log_prefix=self._log) for t, a, dec in topics]
-        self._subs.append(Channel(self.session, f"{PREFIX}/v{VERSION}/{self.namespace}/*/*", boxes))
+        self._channel(f"{PREFIX}/v{VERSION}/{self.namespace}/*/*", boxes, boxes[0].name)
         return boxes
 
     def close(self) -> None:
+        self._closing.set()
+        if self._ticker is not None:
+            self._ticker.join(timeout=1.0)
         try:
             self.session.close()
         except Exception as e:  # closing during interpreter shutdown: say so, do not raise
