@@ -37,11 +37,13 @@ import numpy as np
 
 from autopilot.formation_core import FormationNodeCore
 from autopilot.formation_log import write_record
+from autopilot.step_trace import StepTrace
 from autopilot.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
 from autopilot.zenoh_link import (ROLE_FORMATION_1, ROLE_FORMATION_2, SPIN_S, Inbox, ZenohLink, declare_alive,
                                   wait_alive)
 
 PERIOD_USEC = 10_000  # formation period T_s = 0.01 s (SPEC-NOTES §8)
+STEP_USEC = 2_000  # plant step (the trace's step index)
 RESEND_S = 0.1  # s (wall) without the next step's data: publish this node's last outputs again
 NODE_SPIN_S = 0.0  # s, default polling of a wait: data comes ~5 inner steps after the last outputs (block)
 
@@ -175,6 +177,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     print(f"{tag} up: controller {a.controller}, namespace {a.namespace}", file=sys.stderr, flush=True)
     record: list[bytes] | None = [] if a.log else None
+    trace = StepTrace.from_env(f"formation{a.agent}", PERIOD_USEC // STEP_USEC)  # benchmarks/trace_sitl.py (off by default)
     stamp = 0
     share_missing = False
     share_seen = False
@@ -182,6 +185,7 @@ def main(argv=None) -> int:
     seq = 0
     try:
         while not stop["flag"]:
+            w0 = time.perf_counter()
             e1 = wait_or_resend(est[0], stamp, a.data_timeout, resend, spin_s)
             e2 = wait_or_resend(est[1], stamp, a.data_timeout, resend, spin_s) if e1 is not None else None
             ref = wait_or_resend(ref_box, stamp, a.data_timeout, resend, spin_s) if e2 is not None else None
@@ -195,6 +199,7 @@ def main(argv=None) -> int:
                 if newest > stamp:
                     stamp = newest
                 continue
+            w1 = time.perf_counter()
             t = stamp * 1e-6
             share = None
             mode = MODE_L1 if a.controller == "l1" else MODE_BASELINE
@@ -213,6 +218,7 @@ def main(argv=None) -> int:
                     if share_missing:
                         print(f"{tag} L1 share back at t = {t:.2f} s", file=sys.stderr, flush=True)
                     share_missing = False
+            w2 = time.perf_counter()
             accel, l1_own, l1_other = node.step(t, _sample(e1), _sample(e2), ref.position, ref.velocity,
                                                 ref.jump if np.any(ref.jump) else None, share=share)
             last_out.clear()
@@ -231,6 +237,8 @@ def main(argv=None) -> int:
                                                            np.array([node.zeta, node.zeta_dot]), mode, seq).encode()))
             for topic, agent, payload in last_out:  # the share first, then the setpoint (wait_share relies on it)
                 link.publish(topic, agent, payload)
+            if trace:  # waiting, estimates and reference in, share in (node 2), published
+                trace.add(stamp // STEP_USEC, w0, w1, w2, time.perf_counter())
             if record is not None:  # what this step used and sent (node 1 also the estimates and reference)
                 if a.agent == 1:
                     record += (e1.encode(), e2.encode(), ref.encode())

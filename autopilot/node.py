@@ -53,6 +53,7 @@ from autopilot.mission import CMD_PAYLOAD_MASS, MissionExecutor  # noqa: E402
 from autopilot.mission_protocol import MissionProtocol  # noqa: E402
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
 from autopilot.param_server import ParamServer  # noqa: E402
+from autopilot.step_trace import StepTrace  # noqa: E402
 from autopilot.vehicle import VehicleAutopilot  # noqa: E402
 from autopilot.zenoh_link import ZenohLink, declare_alive, wait_alive  # noqa: E402
 
@@ -232,6 +233,7 @@ class Node:
         self.seq = 0
         self.steps = 0
         self.phase_s = [0.0, 0.0, 0.0, 0.0]  # s of wall time: PHASES (logged at the end)
+        self.trace = StepTrace.from_env(f"autopilot{self.agent}")  # benchmarks/trace_sitl.py (off by default)
 
     def log(self, text: str) -> None:
         print(f"{self.tag} {text}", file=sys.stderr, flush=True)
@@ -334,6 +336,8 @@ class Node:
         if formation:  # while the simulator integrates: what the lockstep does not wait for
             self._after_formation_step(t_us, t)
         t4 = time.perf_counter()
+        if self.trace:  # start (HIL_SENSOR in), estimated, setpoint taken, replied, after-reply work done
+            self.trace.add(k, t0, t1, t2, t3, t4)
         ph = self.phase_s
         ph[1] += t1 - t0
         ph[2] += t2 - t1 + t4 - t3

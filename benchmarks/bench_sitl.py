@@ -4,7 +4,8 @@ Starts the five processes as `slung sitl` does, flies the scenario (50 s simulat
 and prints the start-up time (processes up and heartbeats seen) separately from the lockstep
 run, where the lockstep's wall time goes (the simulator's and the autopilots' loop phases per
 step), the CPU of each process, and the real-time factor as 'NN.Nx real time'. For a
-function-level profile of each process see benchmarks/profile_sitl.py.
+function-level profile of each process see benchmarks/profile_sitl.py, for the
+cross-process timeline of the steps benchmarks/trace_sitl.py.
 Usage: python benchmarks/bench_sitl.py [--seconds 50] [--port-offset 20]
 """
 import argparse

@@ -67,6 +67,7 @@ from simulator.hil_codec import encode_hil_sensor_pair  # noqa: E402
 from simulator.hil_link import (EXIT_INTERNAL, EXIT_LINK, EXIT_OK, EXIT_PLANT, EXIT_START, EXIT_USAGE,  # noqa: E402
                                 MAX_BAD_DATA_LINES, SIM_COMPID, STALL_S, Link, Reply, RunEnd,
                                 controls_to_speeds, gps_payload, log, sensor_payload)
+from simulator.step_trace import StepTrace  # noqa: E402
 from simulator.truth_log import DECIMATION, TruthLog  # noqa: E402
 from simulator.world import World  # noqa: E402
 from simulator.world_config import (WorldConfig, WorldConfigError, build_world, load_world_config,  # noqa: E402
@@ -105,6 +106,7 @@ class HilServer:
         self.dt = world_truth(cfg).dt  # s, plant step
         self.loop_start = None  # perf_counter() when step 0 was sent
         self.phase_s = [0.0, 0.0, 0.0, 0.0]  # s of wall time: PHASES of the lockstep loop
+        self.trace = StepTrace.from_env("simulator")  # benchmarks/trace_sitl.py (off by default)
         self.slot_s = [0.0] * DECIMATION  # s of wall time of whole steps, by k mod 5 (0: formation step)
         self.slot_n = [0] * DECIMATION
 
@@ -386,6 +388,8 @@ class HilServer:
             phase[1] += t2 - t1
             phase[2] += t3 - t2
             phase[3] += t4 - t3
+            if self.trace:  # step k - 1: start, frames made, sent, replies in, integrated
+                self.trace.add(k - 1, t0, t1, t2, t3, t4)
             if k > 1:  # the previous step, start to start, by its place in the formation period
                 by_slot[(k - 2) % DECIMATION] += t0 - t_prev
                 by_slot_n[(k - 2) % DECIMATION] += 1
