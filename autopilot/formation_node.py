@@ -43,7 +43,7 @@ from autopilot.zenoh_link import (ROLE_FORMATION_1, ROLE_FORMATION_2, SPIN_S, In
                                   wait_alive)
 
 PERIOD_USEC = 10_000  # formation period T_s = 0.01 s (SPEC-NOTES §8)
-STEP_USEC = 2_000  # plant step (the trace's step index)
+STEP_USEC = PERIOD_USEC // 5  # plant step, 500 Hz (the trace's step index)
 RESEND_S = 0.1  # s (wall) without the next step's data: publish this node's last outputs again
 NODE_SPIN_S = 0.0  # s, default polling of a wait: data comes ~5 inner steps after the last outputs (block)
 

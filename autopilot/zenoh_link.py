@@ -71,8 +71,8 @@ class Inbox:
                 del self._by_stamp[s]
 
     def has(self, stamp: int) -> bool:
-        """Whether the message stamped ``stamp`` is here (what Zenoh has queued included)."""
-        self.channel.pump()
+        """Whether the message stamped ``stamp`` has been taken from Zenoh (a ``ready`` test
+        for ``Channel.wait_until``, which pumps before each look)."""
         return stamp in self._by_stamp
 
     def take(self, stamp: int):
@@ -107,10 +107,13 @@ class Channel:
             if box is not None:
                 box.put(bytes(payload))
 
-    def pump(self) -> None:
-        """Move what Zenoh has queued into the inboxes."""
+    def pump(self) -> bool:
+        """Move what Zenoh has queued into the inboxes; whether there was any."""
+        took = False
         while (sample := self._sub.try_recv()) is not None:
             self._store(sample)
+            took = True
+        return took
 
     def wait_until(self, ready, timeout_s: float, spin_s: float = SPIN_S) -> bool:
         """Until ``ready()`` (True) or ``timeout_s`` of wall time (False). The first ``spin_s``
@@ -125,12 +128,8 @@ class Channel:
         spin_until = start + min(spin_s, timeout_s)
         while time.perf_counter() < spin_until:
             os.sched_yield()
-            sample = self._sub.try_recv()
-            if sample is not None:
-                self._store(sample)
-                self.pump()
-                if ready():
-                    return True
+            if self.pump() and ready():
+                return True
         deadline = start + timeout_s
         while not ready():
             if time.perf_counter() >= deadline:

@@ -16,10 +16,11 @@ import tempfile
 from pathlib import Path
 
 from autopilot.step_trace import ENV_DIR, ENV_STEPS
+from ground_station.runner import FORMATION_DECIMATION as PERIOD  # plant steps per formation period
 from ground_station.scenario import load_scenario
 from ground_station.sitl import run_sitl
 
-PERIOD = 5  # plant steps per formation period
+STEP_S = 0.002  # s, plant step (500 Hz; the traces are indexed by it)
 
 
 def _load(folder: Path) -> dict:
@@ -88,7 +89,7 @@ def main() -> None:
     ap.add_argument("--port-offset", type=int, default=20)
     args = ap.parse_args()
     k0 = args.from_step - args.from_step % PERIOD
-    if (k0 + args.steps) * 0.002 > args.seconds:
+    if (k0 + args.steps) * STEP_S > args.seconds:
         raise SystemExit(f"--from-step {k0} + --steps {args.steps} lie beyond --seconds {args.seconds:g}")
     s = dataclasses.replace(load_scenario("tc1"), duration_s=args.seconds)
     with tempfile.TemporaryDirectory() as tmp:
@@ -98,7 +99,7 @@ def main() -> None:
     missing = [n for n, v in tr.items() if not v]
     if missing:
         raise SystemExit(f"no trace from {', '.join(missing)}")
-    print(f"steps {k0}..{k0 + args.steps - 1} (t = {k0 * 0.002:g} s on), medians in us by k mod 5 "
+    print(f"steps {k0}..{k0 + args.steps - 1} (t = {k0 * STEP_S:g} s on), medians in us by k mod 5 "
           f"(0: the formation step)")
     print(f"{'hop':48s}" + "".join(f"{m:>8d}" for m in range(PERIOD)) + "     sum")
     for name, by in hops(tr).items():

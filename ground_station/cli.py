@@ -139,10 +139,8 @@ def cmd_sitl(a) -> int:
     _write_run(res, out)
     write_figures({a.controller: series.arrays()}, _slots(s), out, s.name)
     print(indicator_table(s.name, {a.controller: ind}))
-    summary = out / "sim" / "simulator_summary.json"  # the lockstep's own wall time (the simulator's loop)
-    sim = json.loads(summary.read_text()) if summary.exists() else {}
-    rate = (f", lockstep {sim['wall_s']:.1f} s: {sim['real_time_factor']:.1f}x real time"
-            if sim.get("real_time_factor") else "")
+    rate = (f", lockstep {ind['sim_wall_s']:.1f} s: {ind['sim_real_time_factor']:.1f}x real time"
+            if ind.get("sim_real_time_factor") else "")  # the simulator's own loop
     print(f"\n{ind['t_m']:.1f} s simulated in {wall:.1f} s wall ({startup:.1f} s start-up{rate}); outputs in {out}")
     return 0
 

@@ -658,5 +658,6 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                              d["r_ref"][keep], d["v_ref"][keep], slots[0], slots[1], d["shaft_power_1"][keep],
                              d["ideal_power_1"][keep], t_m)
     ind.update({"scenario": s.name, "controller": controller, "seed": seed, "nav": "ekf", "swing": "estimator",
-                "mode": "sitl", "startup_s": startup_s, "sim_wall_s": sim_summary.get("wall_s")})
+                "mode": "sitl", "startup_s": startup_s, "sim_wall_s": sim_summary.get("wall_s"),
+                "sim_real_time_factor": sim_summary.get("real_time_factor")})
     return ind, ts, events, time.perf_counter() - wall0, startup_s
