@@ -10,11 +10,13 @@ estimate; outputs are forces [N] and the PX4-style kinematic acceleration setpoi
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
 from autopilot import pointmass_model as pm
-from autopilot.formation import (N_FP, baseline_closed_loop, formation_force, formation_params,
+from autopilot.formation import (FP_UBAR, N_FP, baseline_closed_loop, formation_force, formation_params,
                                  gains_from_params, px4_accel_setpoint)
 from autopilot.l1_adaptive import build_channels, channel_errors, l1_step_packed, vehicle_forces
 from autopilot.linear_model import linearise_hover
@@ -263,6 +265,7 @@ class FormationNodeCore:
         self.zeta_dot = 0.0
         self.swing_valid = False
         self._zeros = np.zeros(3)
+        self._trim_mass = float(self.core.gains.m_l)
         self._pack()
 
     def _pack(self) -> None:
@@ -294,6 +297,25 @@ class FormationNodeCore:
                 lay[k + 2], lay[k + 3], lay[k + 4] = ch._dims
                 o += n_st + n_mat
         self._blk, self._lay = blk, lay
+
+    @property
+    def trim_payload_mass(self) -> float:
+        """kg, the payload mass the trim forces of Eq. (22) are computed for (LOAD_MASS at start)."""
+        return self._trim_mass
+
+    def set_payload_mass(self, mass_kg: float) -> None:
+        """Recompute the trim forces u_bar_1, u_bar_2 of Eq. (22) for payload mass ``mass_kg`` [kg]
+        (FORM_MASS_FF: the mission's MAV_CMD_USER_1 item fired); gains, slots and the L1 model keep
+        the nominal values."""
+        m = float(mass_kg)
+        if not (m > 0.0 and math.isfinite(m)):
+            raise ValueError(f"set_payload_mass: {mass_kg!r} kg; allowed a finite mass > 0")
+        fg = self.core.gains
+        u1, u2 = pm.trim_forces(fg.m, m, fg.L, fg.g, fg.gamma_bar)  # Eq. (22)
+        fp = self.core.fp  # a view of the block (_pack)
+        fp[FP_UBAR:FP_UBAR + 3] = u1
+        fp[FP_UBAR + 3:FP_UBAR + 6] = u2
+        self._trim_mass = m
 
     def estimate_swing(self, t: float, s1: dict, s2: dict) -> tuple[float, float]:
         """Swing angle [rad] and rate [rad/s] from both agents' samples at time t [s]."""

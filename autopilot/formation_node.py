@@ -36,6 +36,9 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.formation_core import FormationNodeCore
+from autopilot.nominal import PARAMS as NOMINAL
+from autopilot.param_server import ParamServer
+from autopilot.params import parse_assignments
 from autopilot.formation_log import write_record
 from autopilot.step_trace import StepTrace
 from autopilot.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
@@ -117,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--log", type=Path, default=None,
                     help="at the end, write the messages of every step to this file (formation_log.py format): "
                          "the setpoint sent, and on node 1 the estimates and reference it used")
+    ap.add_argument("--param", action="append", metavar="NAME=VALUE",
+                    help="formation parameter (nominal.py: gains, FORM_MASS_FF, ...; repeatable); "
+                         "names this node does not use are accepted and ignored (the vehicles' own)")
     ap.add_argument("--drop-share-window", type=float, nargs=2, default=None, metavar=("START", "END"),
                     help="node 1 only, fault injection: withhold the L1 share for START <= t < END [s sim time]")
     return ap
@@ -135,7 +141,13 @@ def main(argv=None) -> int:
     spin_s = a.spin_us * 1e-6
     expect_share = a.agent == 2 and a.controller == "l1"
     tag = f"[formation {a.agent}]"
-    values = {"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]}
+    try:
+        given = ParamServer(values=parse_assignments(a.param)).values  # checks names and ranges
+    except (KeyError, ValueError) as e:
+        ap.error(str(e))
+    values = {k: v for k, v in given.items() if k in NOMINAL}
+    values.update({"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]})
+    mass_ff = values["FORM_MASS_FF"] > 0.5
     node = FormationNodeCore(a.agent, a.controller, values, a.unmatched)
     warm_up(a.agent, a.controller, values, a.unmatched)
     link = ZenohLink(a.namespace, ROLE_FORMATION_1 if a.agent == 1 else ROLE_FORMATION_2,
@@ -219,6 +231,10 @@ def main(argv=None) -> int:
                         print(f"{tag} L1 share back at t = {t:.2f} s", file=sys.stderr, flush=True)
                     share_missing = False
             w2 = time.perf_counter()
+            if mass_ff and ref.payload_mass_kg > 0.0 and ref.payload_mass_kg != node.trim_payload_mass:
+                node.set_payload_mass(ref.payload_mass_kg)  # FORM_MASS_FF: the mission's USER_1 fired
+                print(f"{tag} trim forces for a {ref.payload_mass_kg:.1f} kg payload from t = {t:.2f} s "
+                      "(FORM_MASS_FF)", file=sys.stderr, flush=True)
             accel, l1_own, l1_other = node.step(t, _sample(e1), _sample(e2), ref.position, ref.velocity,
                                                 ref.jump if np.any(ref.jump) else None, share=share)
             last_out.clear()

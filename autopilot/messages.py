@@ -1,4 +1,5 @@
-"""Messages that cross process boundaries over Zenoh, declared once (version 1).
+"""Messages that cross process boundaries over Zenoh, declared once (version 2: the Reference
+carries the mission's payload mass).
 
 Every message is a fixed little-endian binary layout: a common header then float64 fields.
 Time is the simulator's ``time_usec`` of the step the data belongs to (lockstep: each
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-VERSION = 1
+VERSION = 2
 PREFIX = "slung"
 
 # header: version u8, message type u8, agent u8, flags u8, seq u32, time_usec u64
@@ -104,16 +105,19 @@ class Reference:
     mission_index: int = -1  # current waypoint (0-based), -1 for a trajectory
     finished: bool = False
     seq: int = 0
-    N = 10
+    payload_mass_kg: float = 0.0  # kg, the payload mass of the mission's last USER_1 item that fired
+    # (0: none yet; the formation's trim follows it with FORM_MASS_FF = 1)
+    N = 11
 
     def encode(self) -> bytes:
         return _pack(TYPE_REFERENCE, 1, int(self.finished), self.seq, self.time_usec,
-                     np.concatenate([self.position, self.velocity, self.jump, [self.mission_index]]))
+                     np.concatenate([self.position, self.velocity, self.jump, [self.mission_index,
+                                                                                self.payload_mass_kg]]))
 
     @classmethod
     def decode(cls, buf: bytes) -> "Reference":
         _, flags, seq, t, v = _unpack(buf, TYPE_REFERENCE, cls.N, "Reference")
-        return cls(t, v[0:3].copy(), v[3:6].copy(), v[6:9].copy(), int(v[9]), bool(flags & 1), seq)
+        return cls(t, v[0:3].copy(), v[3:6].copy(), v[6:9].copy(), int(v[9]), bool(flags & 1), seq, float(v[10]))
 
 
 @dataclass

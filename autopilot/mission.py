@@ -48,6 +48,17 @@ RADIUS_MAX_M = 100_000.0  # m; tc1 uses 1000 m to make the hold purely timed (si
 SPEED_MAX_M_S = 30.0  # m/s, far above what a 170 kg slung formation flies
 MASS_MIN_KG, MASS_MAX_KG = 0.1, 2000.0  # sitl.md: payload mass range
 TIME_EPS_S = 1e-9  # s, tolerance of time comparisons (sums of 0.01 s samples), as reference.py
+_ZERO3 = np.zeros(3)  # read only
+ACCEPTANCE_MODES = ("slot", "horizontal", "centre")  # MIS_ACC_MODE 0, 1, 2 (SPEC-NOTES §5)
+TIMEOUT_PAYLOAD = ("skip", "apply")  # MIS_TOUT_PAYLD 0, 1
+
+
+def mission_options(values: dict) -> dict:
+    """MissionExecutor keyword options from served parameter values (MIS_ACC_RAD, MIS_ACC_MODE,
+    MIS_TOUT_PAYLD; missing names take their defaults)."""
+    return {"default_radius_m": float(values.get("MIS_ACC_RAD", 0.5)),
+            "acceptance": ACCEPTANCE_MODES[int(values.get("MIS_ACC_MODE", 0))],
+            "timeout_payload": TIMEOUT_PAYLOAD[int(values.get("MIS_TOUT_PAYLD", 0))]}
 
 
 class MissionItemError(ValueError):
@@ -232,6 +243,10 @@ class MissionExecutor:
     items: validated :class:`MissionItem` list; home: (lat, lon [rad], alt [m]); slot_offset:
     d_bar_1 (3,) [m] (Agent 1's slot relative to the reference point); start_reference (3,)
     NED [m]: the reference before the mission starts; wp_timeout_s: MIS_WP_TOUT (SPEC-NOTES §5).
+    acceptance (MIS_ACC_MODE, SPEC-NOTES §5): "slot" (Agent 1 within the radius of its slot in
+    3D), "horizontal" (the same in North and East), "centre" (the formation's centre
+    (r_1 + r_2) / 2 within the radius of the waypoint: ``update`` then needs Agent 2's position).
+    timeout_payload (MIS_TOUT_PAYLD): "skip" the payload items of a timed-out waypoint, or "apply".
 
     Semantics (sitl.md; SPEC-NOTES §2, §5):
     * A waypoint becomes current at t_act. Step mode (no positive speed): the reference jumps to
@@ -251,7 +266,7 @@ class MissionExecutor:
     """
 
     def __init__(self, items, home, slot_offset, start_reference, wp_timeout_s: float = 60.0, *,
-                 default_radius_m: float = 0.5, horizontal_only: bool = False):
+                 default_radius_m: float = 0.5, acceptance: str = "slot", timeout_payload: str = "skip"):
         items = list(items)
         validate_mission(items)
         self.items = items
@@ -259,7 +274,12 @@ class MissionExecutor:
         self.slot_offset = np.asarray(slot_offset, float).reshape(3)
         self.wp_timeout_s = float(wp_timeout_s)
         self.default_radius_m = float(default_radius_m)  # SPEC-NOTES §5: 0.5 m
-        self.horizontal_only = bool(horizontal_only)  # SPEC-NOTES §5 option
+        if acceptance not in ACCEPTANCE_MODES:
+            raise ValueError(f"mission acceptance {acceptance!r}: allowed {ACCEPTANCE_MODES} (MIS_ACC_MODE 0, 1, 2)")
+        if timeout_payload not in TIMEOUT_PAYLOAD:
+            raise ValueError(f"mission timeout_payload {timeout_payload!r}: allowed {TIMEOUT_PAYLOAD} (MIS_TOUT_PAYLD 0, 1)")
+        self.acceptance = acceptance  # SPEC-NOTES §5 readings
+        self.timeout_payload = timeout_payload
         self._targets = [item_local_ned(it, self.home) if it.command == CMD_WAYPOINT else None for it in items]
         self._hold = np.asarray(start_reference, float).reshape(3).copy()  # reference when no waypoint is current
         self._speed = 0.0
@@ -335,8 +355,10 @@ class MissionExecutor:
         events.append(MissionEvent("finished", len(self.items) - 1))
         return False
 
-    def update(self, t_s: float, agent1_position) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[MissionEvent]]:
-        """Advance to time ``t_s`` [s] with Agent 1's position (3,) NED [m].
+    def update(self, t_s: float, agent1_position, agent2_position=None) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                                                 list[MissionEvent]]:
+        """Advance to time ``t_s`` [s] with Agent 1's position (3,) NED [m] (and Agent 2's, which
+        the "centre" acceptance needs: the formation's centre is their mean).
 
         Returns r_ref (3,) [m], v_ref (3,) [m/s] (NED), jump (3,) [m] (the step the reference
         made at this sample, zero for smooth motion: for the L1 predictor shift, SPEC-NOTES §8)
@@ -365,22 +387,33 @@ class MissionExecutor:
             if self.items:
                 stepped = self._advance(seq, t0, t, events)
                 if self._wp is not None:  # tested in its first sample, as WaypointMission at t = 0
-                    stepped = self._evaluate(t, np.asarray(agent1_position, float), events) or stepped
+                    stepped = self._evaluate(t, self._tested(agent1_position, agent2_position), events) or stepped
             else:
                 self.finished, self.finished_at_s = True, t0
         elif self.started and self._wp is not None:
-            stepped = self._evaluate(t, np.asarray(agent1_position, float), events)
+            stepped = self._evaluate(t, self._tested(agent1_position, agent2_position), events)
         self._t_prev = t
         r, v = self._reference_at(t)
         jump = r - r_before if stepped else np.zeros(3)
         return r, v, jump, events
 
-    def _evaluate(self, t: float, pos: np.ndarray, events: list) -> bool:
+    def _tested(self, agent1_position, agent2_position) -> tuple:
+        """(point, offset): the acceptance test measures point - (waypoint + offset): Agent 1 and its
+        slot offset d_bar_1, or the formation's centre (r_1 + r_2) / 2 and no offset."""
+        p1 = np.asarray(agent1_position, float)
+        if self.acceptance != "centre":
+            return p1, self.slot_offset
+        if agent2_position is None:
+            raise ValueError("mission acceptance 'centre' (MIS_ACC_MODE 2): update() needs Agent 2's position")
+        return 0.5 * (p1 + np.asarray(agent2_position, float)), _ZERO3
+
+    def _evaluate(self, t: float, tested: tuple, events: list) -> bool:
         w = self._wp
         if t < w["t_arr"] - TIME_EPS_S:
             return False  # the reference is still travelling
-        err = pos - (w["target"] + self.slot_offset)
-        if self.horizontal_only:
+        pos, offset = tested
+        err = pos - (w["target"] + offset)
+        if self.acceptance == "horizontal":
             err = err[:2]
         t_done = None
         if math.sqrt(err.dot(err)) < w["radius"]:  # = np.linalg.norm(err): sqrt of the same dot
@@ -399,7 +432,7 @@ class MissionExecutor:
             events.append(MissionEvent("timeout", w["seq"], self.wp_timeout_s))
         if t_done is None:
             return False
-        self._skip_payload = events[-1].kind == "timeout"
+        self._skip_payload = events[-1].kind == "timeout" and self.timeout_payload == "skip"
         self.waypoint_index += 1
         # the next waypoint is not tested in this sample (it was made current by it)
         return self._advance(w["seq"] + 1, min(t_done, t), t, events)

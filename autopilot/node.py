@@ -49,12 +49,13 @@ from autopilot.hil_decode import decode_hil_gps  # noqa: E402
 from autopilot.hil_wire import (GPS_FIELDS, SENSOR, SENSOR_FIELDS, Framer, HilFrames, gps_fields,  # noqa: E402
                                 sensor_fields)
 from autopilot.messages import Estimate, Reference, Setpoint  # noqa: E402
-from autopilot.mission import CMD_PAYLOAD_MASS, MissionExecutor  # noqa: E402
+from autopilot.mission import CMD_PAYLOAD_MASS, MissionExecutor, mission_options  # noqa: E402
 from autopilot.mission_protocol import MissionProtocol  # noqa: E402
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
 from autopilot.param_server import ParamServer  # noqa: E402
+from autopilot.params import parse_assignments  # noqa: E402
 from autopilot.step_trace import StepTrace  # noqa: E402
-from autopilot.vehicle import VehicleAutopilot  # noqa: E402
+from autopilot.vehicle import VehicleAutopilot, vehicle_options  # noqa: E402
 from autopilot.zenoh_link import ZenohLink, declare_alive, wait_alive  # noqa: E402
 
 SIM_COMPONENT = 25  # MAV_COMP_ID_USER1: the simulated hardware on the HIL link
@@ -174,13 +175,10 @@ class HilClient:
 
 
 def _parse_params(pairs) -> dict:
-    out = {}
-    for p in pairs or []:
-        name, _, value = p.partition("=")
-        if not value:
-            raise SystemExit(f"--param {p!r}: expected NAME=VALUE")
-        out[name.strip()] = float(value)
-    return out
+    try:
+        return parse_assignments(pairs)
+    except ValueError as e:
+        raise SystemExit(str(e)) from None
 
 
 class Node:
@@ -208,7 +206,7 @@ class Node:
         u_trim = fc.baseline_force(self.agent, r0, zeros, self.start_reference, zeros, 0.0, 0.0,
                                    fc.swing_axis(self.start_reference + fc.slots[0], self.start_reference + fc.slots[1]))
         self.a_trim = fc.accel_setpoint(u_trim)
-        self.ap = VehicleAutopilot(self.i, self.origin, self.a_trim)
+        self.ap = VehicleAutopilot(self.i, self.origin, self.a_trim, **vehicle_options(self.params.values))
         self.omega_max = NOMINAL["ROT_OMEGA_MAX"].default
         self.controls = np.zeros(16, dtype=np.float32)  # HIL_ACTUATOR_CONTROLS.controls of this step
         self.zenoh = ZenohLink(a.namespace, self.i, a.zenoh_base_port, a.zenoh_router, log_prefix=self.tag)
@@ -224,6 +222,10 @@ class Node:
         self.reference = (self.start_reference.copy(), zeros.copy())
         self.hil: HilClient | None = None
         self.last_reference: bytes | None = None  # Agent 1: this step's Reference
+        self.mission_payload_kg = 0.0  # kg, the last payload-mass item that fired (Reference.payload_mass_kg)
+        self.agent2_estimates = None  # Agent 1 with MIS_ACC_MODE 2: Agent 2's Estimates
+        self.agent2_position = self.start_reference - self.slot  # Agent 2's start slot until one came
+        self.agent2_missing = False
         self.last_outputs: list = []  # (topic, agent, payload) published at the last formation step
         self.resend_set: list = []  # what _wait_setpoint publishes again: the last two steps' outputs
         self.sp_delay = int(self.params.get("FORM_SP_DELAY"))  # formation periods (param_server)
@@ -274,10 +276,12 @@ class Node:
         if not items:
             self.gcs.statustext(mavlink.MAV_SEVERITY_WARNING, "mission start refused: no mission")
             return
+        options = mission_options(self.params.values)
         self.mission = MissionExecutor(items, self.origin, self.slot if self.agent == 1 else -self.slot,
-                                       self.start_reference, self.params.get("MIS_WP_TOUT"),
-                                       default_radius_m=self.params.get("MIS_ACC_RAD"),
-                                       horizontal_only=self.params.get("MIS_ACC_HORIZ") > 0.5)
+                                       self.start_reference, self.params.get("MIS_WP_TOUT"), **options)
+        if self.agent == 1 and options["acceptance"] == "centre" and self.agent2_estimates is None:
+            # the formation's centre needs Agent 2's estimate (of the previous formation period)
+            self.agent2_estimates = self.zenoh.inbox("estimate", 2, Estimate.decode)
         self.mission.start(t_s, seq)
         self.mode = "AUTO.MISSION"
         self.log(f"mission of {len(items)} items started at t = {t_s:.2f} s")
@@ -426,9 +430,10 @@ class Node:
         jump = np.zeros(3)
         index, finished = -1, False
         if self.mission is not None:
-            r, v, jump, events = self.mission.update(t, position)
+            r, v, jump, events = self.mission.update(t, position, self._agent2_position(t_us))
             for ev in events:
                 if ev.kind == "payload_mass":
+                    self.mission_payload_kg = ev.value
                     self.hil.send(mavlink.MAVLink_command_long_message(
                         self.agent, SIM_COMPONENT, CMD_PAYLOAD_MASS, 0, ev.value, 0, 0, 0, 0, 0, 0))
                     self.log(f"item {ev.seq}: payload mass {ev.value:.1f} kg (forwarded to the simulator)")
@@ -443,7 +448,28 @@ class Node:
             index, finished = self.mission.waypoint_index, self.mission.finished
             self.reference = (r, v)
         r, v = self.reference
-        self.last_reference = Reference(t_us, r, v, jump, index, finished, self.seq).encode()
+        self.last_reference = Reference(t_us, r, v, jump, index, finished, self.seq, self.mission_payload_kg).encode()
+
+    def _agent2_position(self, t_us: int):
+        """Agent 2's estimated position of the previous formation period (MIS_ACC_MODE 2), as the
+        in-process runner takes it; its start slot before the first; the last one received if
+        Agent 2's estimate does not come within --setpoint-timeout (logged once)."""
+        box = self.agent2_estimates
+        if box is None:
+            return None
+        stamp = t_us - PERIOD_USEC
+        if stamp >= 0:
+            est = box.wait(stamp, 0.0 if self.agent2_missing else self.a.setpoint_timeout, self.zenoh_spin_s)
+            if est is not None:
+                self.agent2_position = est.position
+                if self.agent2_missing:
+                    self.log(f"Agent 2's estimate back at t = {t_us * 1e-6:.2f} s (mission acceptance)")
+                self.agent2_missing = False
+            elif not self.agent2_missing:
+                self.agent2_missing = True
+                self.log(f"Agent 2's estimate for t = {stamp * 1e-6:.2f} s missing: the mission's centre "
+                         "acceptance uses its last known position")
+        return self.agent2_position
 
     def run(self) -> int:
         self.hil = HilClient(self.a.hil_host, self.a.hil_port if self.a.hil_port else 4560 + self.i, self.agent,

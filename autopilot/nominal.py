@@ -52,6 +52,10 @@ PARAMS = table(
     ParamSpec("FORM_KEPS_X", 1.5, "1/s", 0.0, 100.0, "formation velocity gain K_epsilon_x (Section 4.3)"),
     ParamSpec("FORM_KEPS_Y", 1.5, "1/s", 0.0, 100.0, "formation velocity gain K_epsilon_y (Section 4.3)"),
     ParamSpec("FORM_KEPS_Z", 1.5, "1/s", 0.0, 100.0, "formation velocity gain K_epsilon_z (Section 4.3)"),
+    ParamSpec("FORM_MASS_FF", 0.0, "-", 0.0, 1.0,
+              "1: the trim forces of Eq. (22) follow the payload mass of the mission's MAV_CMD_USER_1 items "
+              "when they fire (feed-forward); 0 (default): the controllers keep LOAD_MASS, the mass change "
+              "is an unknown disturbance (SPEC-NOTES §5)"),
     ParamSpec("FORM_KP_SWING", 0.0, "1/s^2", 0.0, 100.0, "load controller swing-angle gain k_p, Eq. (28) (Section 4.3)"),
     ParamSpec("FORM_KD_SWING", 0.0, "1/s", 0.0, 100.0, "load controller swing-rate gain k_d, Eq. (28) (Section 4.3)"),
     ParamSpec("FORM_RATE_HZ", 100.0, "Hz", 10.0, 500.0, "formation and L1 rate, 1/T_s (Section 4.1, SPEC-NOTES §8)"),

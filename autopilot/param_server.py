@@ -20,7 +20,7 @@ import math
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot import control_params, estimator_params, nominal
+from autopilot import control_params, estimator_params, hover_thrust, nominal
 from autopilot.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S, statustext
 from autopilot.params import ParamSpec, table
 
@@ -35,15 +35,21 @@ PARAMS = table(
               "a waypoint not reached this long after the reference got to it is given up (SPEC-NOTES §5)"),
     ParamSpec("MIS_ACC_RAD", 0.5, "m", 0.01, 100.0,
               "acceptance radius of a waypoint whose param2 is 0 (SPEC-NOTES §5: 0.5 m; PX4 NAV_ACC_RAD)"),
-    ParamSpec("MIS_ACC_HORIZ", 0.0, "-", 0.0, 1.0,
-              "1: waypoint acceptance tests North and East only (SPEC-NOTES §5 option, off by default)"),
+    ParamSpec("MIS_ACC_MODE", 0.0, "-", 0.0, 2.0,
+              "what must be within the acceptance radius of a waypoint (SPEC-NOTES §5): 0 Agent 1 at its "
+              "slot WP + d_bar_1 in 3D (default), 1 the same in North and East only, 2 the formation's "
+              "centre (r_1 + r_2) / 2 at WP in 3D (Agent 2's estimate of the previous formation period)"),
+    ParamSpec("MIS_TOUT_PAYLD", 0.0, "-", 0.0, 1.0,
+              "payload-mass items after a waypoint that timed out: 0 skipped (default: the load is only "
+              "taken or dropped where the formation got to), 1 applied as if it had been reached"),
     ParamSpec("MIS_RETRY_TOUT", RETRY_TIMEOUT_S, "s", 0.01, 10.0,
               "mission upload: resend MISSION_REQUEST_INT after this much simulation time (PX4: 0.25 s)"),
     ParamSpec("MIS_RETRY_MAX", float(MAX_RETRIES), "-", 0.0, 1000.0,
               "mission upload: resends of one request before the upload is cancelled (20 x 0.25 s = PX4's 5 s)"),
 )
-INTEGER_PARAMS = frozenset({"SYS_FAILURE_EN", "FORM_SP_DELAY", "MIS_ACC_HORIZ", "MIS_RETRY_MAX"})  # must be whole numbers
-TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, PARAMS)
+INTEGER_PARAMS = frozenset({"SYS_FAILURE_EN", "FORM_SP_DELAY", "MIS_ACC_MODE", "MIS_TOUT_PAYLD", "MIS_RETRY_MAX", "MPC_USE_HTE",
+                            "FORM_MASS_FF"})  # must be whole numbers
+TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, hover_thrust.PARAMS, PARAMS)
 
 
 class ParamServer:

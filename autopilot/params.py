@@ -49,3 +49,19 @@ def table(*specs: ParamSpec) -> dict[str, ParamSpec]:
 def defaults(specs: dict[str, ParamSpec]) -> dict[str, float]:
     """Name -> default value for a table."""
     return {k: s.default for k, s in specs.items()}
+
+
+def parse_assignments(pairs, where: str = "--param") -> dict[str, float]:
+    """``["NAME=VALUE", ...]`` -> {NAME: float}; ValueError naming the entry if one is malformed."""
+    out: dict[str, float] = {}
+    for p in pairs or []:
+        name, _, value = str(p).partition("=")
+        name = name.strip()
+        try:
+            v = float(value)
+        except ValueError:
+            v = None
+        if not name or v is None:
+            raise ValueError(f"{where} {p!r}: expected NAME=VALUE with a number (e.g. MPC_USE_HTE=0)")
+        out[name] = v
+    return out

@@ -29,13 +29,16 @@ from autopilot.control_params import AC_SIZE, ATT_SIZE, RC_SIZE
 from autopilot.ekf_predict import X_BA, X_BG, X_P, X_Q, X_V, ekf_predict
 from autopilot.ekf_update import fuse_baro, fuse_mag_heading
 from autopilot.estimator import Estimator
+from autopilot import hover_thrust as hte
+from autopilot.hover_thrust import hte_update, scaled_accel_setpoint, thrust_scale, thrust_up_fraction, vertical_acceleration
 from autopilot.hil_decode import (FLAGS_BARO, FLAGS_IMU, FLAGS_MAG, SM_ACCEL, SM_GYRO, SM_MAG,
                                   SM_PRESSURE, SM_SIZE, SM_TEMPERATURE, decode_hil_sensor_into,
                                   encode_actuator_controls_into)
 from autopilot.nav_geodesy import baro_altitude
 from autopilot.control_params import PARAMS as CONTROL_PARAMS
 from autopilot.nominal import PARAMS as NOMINAL
-from autopilot.rate_control import D_SIZE, D_THRUST, RS_SIZE, InnerLoop, inner_step
+from autopilot.control_params import AC_G, AC_MASS, max_collective_thrust
+from autopilot.rate_control import D_SIZE, D_THRUST, D_UNALLOC, RS_SIZE, InnerLoop, inner_step
 
 R_AIR = 287.05287  # J/(kg K), specific gas constant of dry air (ISO 2533)
 
@@ -111,17 +114,34 @@ def _hil_sensor_core(values, flags, run_est, dt, buf, x, P, aux, status, work, p
 
 @njit(cache=True)
 def _control_core(blk, x, q, buf, a_sp, yaw_sp, dt, u_min, u_max, lag_gain, rotor_tau, omega_max,
-                  controls):
-    """rate = held gyro - estimated gyro bias, ``inner_step`` -> rotor speed commands (8,) [rad/s].
+                  controls, hte_st, hte_cfg, run_hte):
+    """Hover-thrust estimate, then rate = held gyro - estimated gyro bias, ``inner_step`` -> rotor
+    speed commands (8,) [rad/s].
 
-    blk (C_SIZE,): the inner loop's arrays (CTL_FIELDS); x: the estimator state (gyro bias);
-    q (4,) attitude; buf (V_SIZE,) the held sensor values. With omega_max > 0 also the
-    HIL_ACTUATOR_CONTROLS values (``encode_actuator_controls``) into controls (16,) float32.
+    blk (C_SIZE,): the inner loop's arrays (CTL_FIELDS); x: the estimator state (gyro and
+    accelerometer bias, velocity); q (4,) attitude; buf (V_SIZE,) the held sensor values.
+    run_hte (0/1, the estimator is initialised): fuse the vertical acceleration of this sample
+    with the thrust the inner loop allocated at the previous step (``hover_thrust.hte_update``);
+    the acceleration setpoint is scaled by the estimate in use (``thrust_scale``) before the
+    chain. With omega_max > 0 also the HIL_ACTUATOR_CONTROLS values
+    (``encode_actuator_controls``) into controls (16,) float32.
     """
+    g = blk[C_ACC + AC_G]
+    if run_hte:
+        t_alloc = blk[C_DIAG + D_THRUST] - blk[C_DIAG + D_UNALLOC]
+        if t_alloc > 0.0:
+            f = np.empty(3)
+            for i in range(3):
+                f[i] = buf[V_ACCEL + i] - x[X_BA + i]
+            vxy = np.sqrt(x[X_V] * x[X_V] + x[X_V + 1] * x[X_V + 1])
+            hte_update(hte_st, hte_cfg, dt, vertical_acceleration(q, f, g),
+                       t_alloc * thrust_up_fraction(q) / hte_cfg[hte.HC_TFULL], x[X_V + 2], vxy)
+    a_use = np.empty(3)
+    scaled_accel_setpoint(a_sp, thrust_scale(hte_st, hte_cfg), g, a_use)
     rate = np.empty(3)
     for i in range(3):
         rate[i] = buf[V_GYRO + i] - x[X_BG + i]
-    cmd = inner_step(blk[C_RS:C_OMP], blk[C_OMP:C_DIAG], q, rate, a_sp, yaw_sp, dt, blk[C_ACC:C_ATT],
+    cmd = inner_step(blk[C_RS:C_OMP], blk[C_OMP:C_DIAG], q, rate, a_use, yaw_sp, dt, blk[C_ACC:C_ATT],
                      blk[C_ATT:C_RC], blk[C_RC:C_B], blk[C_B:C_BINV].reshape((4, N_ROT)),
                      blk[C_BINV:C_B0].reshape((N_ROT, 4)), u_min, u_max, lag_gain, rotor_tau,
                      blk[C_DIAG:C_ACC])
@@ -146,6 +166,15 @@ def _sample_core(x, buf, accel_n):
             accel[i] = buf[V_ACCEL + i] - x[X_BA + i]
         buf[V_ACC_SUM + i] = 0.0
     return pos, vel, quat, accel
+
+
+def vehicle_options(values: dict) -> dict:
+    """VehicleAutopilot's keyword options from parameter values by name (the served tables'
+    union, e.g. ``ParamServer.values`` or ``--param``): each table's names go to its core."""
+    from autopilot import control_params, estimator_params
+    pick = lambda table: {k: float(v) for k, v in values.items() if k in table}  # noqa: E731
+    return {"control_overrides": pick(control_params.PARAMS), "estimator_params": pick(estimator_params.PARAMS),
+            "hte_params": pick(hte.PARAMS)}
 
 
 def _pack_inner(inner: InnerLoop) -> np.ndarray:
@@ -178,7 +207,8 @@ class VehicleAutopilot:
     """
 
     def __init__(self, index: int, origin: tuple, a_sp0, yaw_sp: float = 0.0,
-                 control_overrides: dict | None = None, estimator_params: dict | None = None):
+                 control_overrides: dict | None = None, estimator_params: dict | None = None,
+                 hte_params: dict | None = None):
         self.index = index
         self.origin = tuple(float(c) for c in origin)
         self.estimator = Estimator(estimator_params)
@@ -205,6 +235,14 @@ class VehicleAutopilot:
         self._B0_inv = self._ctl[C_B0INV:C_SIZE].reshape((N_ROT, 4))
         self.density_ratio = 1.0  # air density / ROT_RHO_REF applied to the rotor model
         self._accel_n = 0
+        # hover-thrust estimator (hover_thrust.py): the nominal hover thrust T_h0 is the vertical
+        # thrust of the setpoint the vehicle starts with (the formation trim of Eq. (22), or m g)
+        acc = self.inner.acc_cfg
+        hv = hte.values(hte_params)
+        self.nominal_hover_thrust = float(acc[AC_MASS] * (acc[AC_G] - self.a_sp[2]))  # N
+        self.hte_cfg = hte.config(hv, self.nominal_hover_thrust, float(acc[AC_G]),
+                                  max_collective_thrust({k: p.default for k, p in NOMINAL.items()}))
+        self.hte_state = hte.new_state(hv, self.hte_cfg, self.nominal_hover_thrust)
 
     # ------------------------------------------------------------------ sensors
     def on_sensor(self, t: float, sample: dict, fields_updated: int) -> None:
@@ -298,10 +336,22 @@ class VehicleAutopilot:
         est, inn = self.estimator, self.inner
         self.rotor_cmd = _control_core(self._ctl, est.x, est.quat if est.initialised else self._q_level,
                                        self._buf, self.a_sp, float(self.yaw_sp), float(dt), inn.u_min,
-                                       inn.u_max, inn.lag_gain, inn.rotor_tau, omega_max, controls)
+                                       inn.u_max, inn.lag_gain, inn.rotor_tau, omega_max, controls,
+                                       self.hte_state, self.hte_cfg, int(est.initialised))
         return self.rotor_cmd
 
     # ------------------------------------------------------------------ outputs
+    def hover_thrust_estimate(self) -> dict:
+        """PX4's ``hover_thrust_estimate`` topic: hover_thrust (normalised) and in N, its variance,
+        accel_innov [m/s^2], accel_innov_var, accel_innov_test_ratio, accel_noise_var, valid, and
+        the scale the thrust conversion uses (T_h / T_h0; 1 with MPC_USE_HTE = 0)."""
+        st, cfg = self.hte_state, self.hte_cfg
+        return {"hover_thrust": float(st[hte.HT_EST]), "hover_thrust_n": float(st[hte.HT_EST] * cfg[hte.HC_TFULL]),
+                "hover_thrust_var": float(st[hte.HT_VAR]), "accel_innov": float(st[hte.HT_INNOV]),
+                "accel_innov_var": float(st[hte.HT_INNOV_VAR]), "accel_innov_test_ratio": float(st[hte.HT_RATIO]),
+                "accel_noise_var": float(st[hte.HT_ACCVAR]), "valid": bool(st[hte.HT_VALID] > 0.5),
+                "thrust_scale": float(thrust_scale(st, cfg))}
+
     def formation_sample(self) -> dict:
         """What the formation layer receives at a formation step (the Zenoh ``Estimate``):
 

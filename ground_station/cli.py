@@ -84,7 +84,7 @@ def cmd_run(a) -> int:
     s = load_scenario(a.scenario)
     out = _out_dir(a.out, f"{s.name}-{a.controller}")
     print(f"slung run: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
-    res = run(s, a.controller, a.seed, nav=a.nav, swing=a.swing, progress=True)
+    res = run(s, a.controller, a.seed, nav=a.nav, swing=a.swing, progress=True, params=_params(a))
     _write_run(res, out)
     slots = _slots(s)
     write_figures({a.controller: res.series.arrays()}, slots, out, s.name)
@@ -93,6 +93,12 @@ def cmd_run(a) -> int:
     print(f"\n{sim_t:.1f} s simulated in {res.wall_s:.1f} s wall ({sim_t / res.wall_s:.1f}x real time); "
           f"outputs in {out}")
     return 0
+
+
+def _params(a) -> dict:
+    """--param NAME=VALUE (repeatable) as {NAME: value}; names and ranges are checked by the run."""
+    from autopilot.params import parse_assignments
+    return parse_assignments(a.param)
 
 
 def _slots(s):
@@ -111,7 +117,7 @@ def cmd_compare(a) -> int:
     results = {}
     for ctrl in ("baseline", "l1"):
         print(f"slung compare: {s.name} with {ctrl} ...", file=sys.stderr)
-        res = run(s, ctrl, a.seed, nav=a.nav, swing=a.swing, progress=True)
+        res = run(s, ctrl, a.seed, nav=a.nav, swing=a.swing, progress=True, params=_params(a))
         sub = out / ctrl
         sub.mkdir(exist_ok=True)
         _write_run(res, sub)
@@ -129,12 +135,16 @@ def cmd_sitl(a) -> int:
     from ground_station.report import indicator_table
     from ground_station.scenario import load_scenario
     from ground_station.sitl import run_sitl
+    if a.nav != "ekf" or a.swing != "estimator":
+        raise ValueError(f"--nav {a.nav} --swing {a.swing}: the SITL flies the vehicles' own estimates only "
+                         "(the oracle modes are `slung run`'s, for comparison)")
     s = load_scenario(a.scenario)
     out = _out_dir(a.out, f"{s.name}-{a.controller}-sitl")
     speed = 1.0 if a.realtime else a.speed
     print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     ind, series, events, wall, startup = run_sitl(s, a.controller, a.seed, out, port_offset=a.port_offset,
-                                                  serve=a.serve, speed=speed, profile=a.profile)
+                                                  serve=a.serve, speed=speed, profile=a.profile,
+                                                  params=_params(a))
     res = type("R", (), {"indicators": ind, "series": series, "events": events})
     _write_run(res, out)
     write_figures({a.controller: series.arrays()}, _slots(s), out, s.name)
@@ -142,6 +152,23 @@ def cmd_sitl(a) -> int:
     rate = (f", lockstep {ind['sim_wall_s']:.1f} s: {ind['sim_real_time_factor']:.1f}x real time"
             if ind.get("sim_real_time_factor") else "")  # the simulator's own loop
     print(f"\n{ind['t_m']:.1f} s simulated in {wall:.1f} s wall ({startup:.1f} s start-up{rate}); outputs in {out}")
+    return 0
+
+
+def cmd_study(a) -> int:
+    from ground_station.scenario import load_scenario
+    from ground_station.study import markdown, run_study, write
+    if a.nav != "ekf" or a.swing != "estimator":
+        raise ValueError(f"--nav {a.nav} --swing {a.swing}: the study flies the vehicles' own estimates only")
+    s = load_scenario(a.scenario)
+    out = _out_dir(a.out, f"{s.name}-study")
+    print(f"slung study: {s.name}, seed {a.seed}, both controllers, every reading of SPEC-NOTES §5 -> {out}",
+          file=sys.stderr)
+    study = run_study(s, a.seed, _params(a), workers=a.workers,
+                      progress=lambda line: print(f"  {line}", file=sys.stderr, flush=True))
+    j, m = write(study, out)
+    print(markdown(study))
+    print(f"\noutputs in {j} and {m}")
     return 0
 
 
@@ -169,6 +196,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="navigation source: the vehicles' EKFs (default) or the truth (oracle, for comparison)")
         p.add_argument("--swing", choices=("estimator", "oracle"), default="estimator",
                        help="swing angle source for the formation layer")
+        p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                       help="any served parameter (repeatable), over the scenario file's 'params': "
+                            "e.g. MPC_USE_HTE=0, MIS_ACC_MODE=2, MIS_TOUT_PAYLD=1, FORM_MASS_FF=1")
 
     p = sub.add_parser("run", help="the closed loop in one process (no sockets)")
     scenario_args(p)
@@ -188,6 +218,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", action="store_true",
                    help="run every process under cProfile: OUT/profile/<process>.prof (slower)")
     p.set_defaults(func=cmd_sitl)
+    p = sub.add_parser("study", help="every documented reading of the paper with both controllers, beside "
+                                     "the paper's table (SPEC-NOTES §5)")
+    scenario_args(p)
+    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: the machine's cores)")
+    p.set_defaults(func=cmd_study)
     p = sub.add_parser("model", help="trim, linear model blocks, eigenvalues and constants")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_model)

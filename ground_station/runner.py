@@ -28,9 +28,9 @@ from autopilot.formation_core import (B_OUT, B_RES, FormationNodeCore, pair_argu
                                       pair_kernel)
 from autopilot.hil_decode import decode_hil_gps
 from autopilot.nominal import PARAMS as NOMINAL
-from autopilot.param_server import PARAMS as VEHICLE_PARAMS
-from autopilot.mission import MissionExecutor, MissionItem
-from autopilot.vehicle import VehicleAutopilot
+from autopilot.param_server import ParamServer
+from autopilot.mission import MissionExecutor, MissionItem, mission_options
+from autopilot.vehicle import VehicleAutopilot, vehicle_options
 from ground_station.indicators import compute_indicators
 from ground_station.mission_build import build_items, default_home
 from ground_station.scenario import Scenario
@@ -100,23 +100,43 @@ def scenario_truth(s: Scenario) -> Truth:
     return t
 
 
+def run_params(s: Scenario, params: dict | None = None) -> dict:
+    """Every served parameter's value for a run of ``s``: the defaults, the scenario file's
+    ``params``, then ``params`` (``--param``); names and ranges checked (ValueError naming them)."""
+    given = {"MIS_WP_TOUT": s.timeout_s}  # the scenario's waypoint timeout (SPEC-NOTES §5)
+    given.update(s.params)
+    given.update(params or {})
+    try:
+        return dict(ParamServer(values=given).values)
+    except KeyError as e:
+        raise ValueError(f"{e.args[0]} (see `slung gcs param list` or README: Parameters)") from None
+
+
 def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf", swing: str = "estimator",
-        progress: bool = False, unmatched: str = "dynamic", setpoint_delay: int | None = None) -> RunResult:
+        progress: bool = False, unmatched: str = "dynamic", setpoint_delay: int | None = None,
+        params: dict | None = None) -> RunResult:
     """Fly scenario ``s`` with ``controller`` ("baseline" | "l1"); returns indicators and the log.
 
+    ``params``: parameter values by name (``--param``), over the scenario file's own; each acts
+    where the SITL's processes apply it (vehicle, estimator, hover-thrust and control tables in
+    the autopilots, formation gains and FORM_MASS_FF in the formation nodes, MIS_* in the mission).
     ``setpoint_delay``: formation periods between the estimates a setpoint is computed from and
-    its use (FORM_SP_DELAY, default 1, as the autopilot process applies them)."""
+    its use (FORM_SP_DELAY, default 1, as the autopilot process applies them); it overrides
+    the parameter."""
     if nav not in ("ekf", "oracle"):
         raise ValueError(f"nav {nav!r}: allowed 'ekf' or 'oracle'")
     if swing not in ("estimator", "oracle"):
         raise ValueError(f"swing {swing!r}: allowed 'estimator' or 'oracle'")
+    pv = run_params(s, params)
     if setpoint_delay is None:
-        setpoint_delay = int(VEHICLE_PARAMS["FORM_SP_DELAY"].default)
+        setpoint_delay = int(pv["FORM_SP_DELAY"])
     if setpoint_delay not in (0, 1):
         raise ValueError(f"setpoint_delay {setpoint_delay!r}: allowed 0 or 1 formation periods (FORM_SP_DELAY)")
     wall0 = time.perf_counter()
     truth = scenario_truth(s)
-    values = {"FORM_GAMMA_X": s.separation_ned_m[0], "FORM_GAMMA_Y": s.separation_ned_m[1]}
+    values = {k: v for k, v in pv.items() if k in NOMINAL}  # what the formation nodes take
+    values.update({"FORM_GAMMA_X": s.separation_ned_m[0], "FORM_GAMMA_Y": s.separation_ned_m[1]})
+    mass_ff = values["FORM_MASS_FF"] > 0.5
     nodes = [FormationNodeCore(a, controller, values, unmatched) for a in (1, 2)]
     formation = nodes[0].core
     slot1, slot2 = formation.slots
@@ -132,13 +152,17 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     zeros = np.zeros(3)
     u_trim = [formation.baseline_force(a, ref0 + sl, zeros, ref0, zeros, 0.0, 0.0, formation.swing_axis(ref0 + slot1, ref0 + slot2))
               for a, sl in ((1, slot1), (2, slot2))]
-    aps = [VehicleAutopilot(i, origin, formation.accel_setpoint(u_trim[i])) for i in range(2)]
+    aps = [VehicleAutopilot(i, origin, formation.accel_setpoint(u_trim[i]), **vehicle_options(pv)) for i in range(2)]
     omega_max_nom = NOMINAL["ROT_OMEGA_MAX"].default
 
     # the mission as MAVLink carries it (degE7 waypoints), run by Agent 1's mission executor
     items = [MissionItem(**vars(it)) for it in build_items(s, home)]
-    mission = MissionExecutor(items, origin, slot1, ref0, s.timeout_s)
+    options = mission_options(pv)
+    mission = MissionExecutor(items, origin, slot1, ref0, pv["MIS_WP_TOUT"], **options)
     mission.start(0.0)
+    # MIS_ACC_MODE 2: Agent 2's estimate of the previous formation period (autopilot 1 has it from
+    # Zenoh one period late), its start slot at first
+    agent2_prev = (ref0 + slot2) if options["acceptance"] == "centre" else None
     faults = list(s.faults)
     events: list = []
     n_steps = int(round(s.duration_s / truth.dt))
@@ -185,11 +209,17 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
                     smp["position"], smp["velocity"] = plant.position(i), plant.velocity(i)
                     smp["quat"] = plant.quaternion(i)
             # --- mission / reference (Agent 1 runs the mission) ---
-            r_ref, v_ref, ref_jump, mission_events = mission.update(t, s1["position"])
+            r_ref, v_ref, ref_jump, mission_events = mission.update(t, s1["position"], agent2_prev)
+            if agent2_prev is not None:
+                agent2_prev = s2["position"]
             for ev in mission_events:
                 if ev.kind == "payload_mass":
                     plant.set_payload_mass(ev.value)  # the simulator's side of MAV_CMD_USER_1
                     events.append((t, f"item {ev.seq}: payload mass {ev.value:.0f} kg"))
+                    if mass_ff:  # FORM_MASS_FF: the formation nodes read it from the Reference
+                        node1.set_payload_mass(ev.value)
+                        node2.set_payload_mass(ev.value)
+                        events.append((t, f"trim forces for a {ev.value:.1f} kg payload (FORM_MASS_FF)"))
                 elif ev.kind in ("reached", "timeout", "finished"):
                     events.append((t, f"item {ev.seq}: {ev.kind}"))
             if mission.finished and t_m is None and s.stop == "mission_complete":

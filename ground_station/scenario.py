@@ -71,6 +71,7 @@ class Scenario:
     gust: Gust | None = None
     turbulence: Turbulence | None = None
     faults: tuple = field(default_factory=tuple)
+    params: tuple = ()  # ((NAME, value), ...): served parameters for this scenario (checked when run)
 
 
 def resolve(name: str) -> Path:
@@ -214,4 +215,11 @@ def load_scenario(name: str) -> Scenario:
         out.append(Fault(r.number(f, "t_s", w, 0.0, 7200.0), int(veh), int(mot),
                          r.number(f, "speed_loss", w, 0.0, 1.0)))
     kw["faults"] = tuple(sorted(out, key=lambda f: f.t_s))
+    prm = r.get(doc, "params", "", required=False, default={})
+    if not isinstance(prm, dict):
+        r.fail("params", "expected an object of parameter names and numbers, e.g. {\"MPC_USE_HTE\": 0}")
+    for name, v in prm.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            r.fail(f"params.{name}", f"expected a finite number, got {v!r}")
+    kw["params"] = tuple((str(k), float(v)) for k, v in prm.items())
     return Scenario(**kw)

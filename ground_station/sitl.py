@@ -43,6 +43,7 @@ from autopilot.messages import Estimate, Reference, Setpoint
 from autopilot import numba_source_files
 from autopilot.formation_log import read_record
 from autopilot.messages import key
+from autopilot.param_server import ParamServer
 from autopilot.zenoh_link import ROLE_GROUND, ZenohLink, wait_alive
 from ground_station.indicators import compute_indicators
 from ground_station.mavlink_client import GroundStation
@@ -482,7 +483,7 @@ def warm_up_cores() -> float:
 
 def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | None = None, *, port_offset: int = 0,
              serve: bool = False, speed: float = 0.0, progress: bool = True, duration_s: float | None = None,
-             profile: bool = False):
+             profile: bool = False, params: dict | None = None):
     """Fly scenario ``s`` as separate processes; returns (indicators, series, events, wall_s, startup_s).
 
     Raises SitlError (a child died: named, with its exit and last log line; a port is taken; an
@@ -490,7 +491,14 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     is stopped and reaped before this returns or raises. In serve mode SIGINT is the normal end:
     the outputs of what was flown are returned. ``profile``: every child runs under cProfile
     (main thread) and writes ``out/profile/<process>.prof`` (``python -m pstats`` reads it).
+    ``params``: parameter values by name over the scenario file's (as ``runner.run``): every one
+    that differs from its default is given to the autopilots and formation nodes as
+    ``--param NAME=VALUE`` at start.
     """
+    from ground_station.runner import run_params  # (lazy: the launcher itself runs no core)
+    pv = run_params(s, params)  # checked before anything starts
+    defaults = ParamServer().values
+    param_args = [a for k in sorted(pv) if pv[k] != defaults[k] for a in ("--param", f"{k}={pv[k]!r}")]
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     ports = Ports(port_offset)
@@ -540,11 +548,11 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                                               "--home", str(home.lat_e7), str(home.lon_e7), str(home.alt_m),
                                               "--separation", *map(str, s.separation_ned_m),
                                               "--start-reference", *map(str, s.start_reference_ned_m)]
-                        + common + (["--serve"] if serve else []) + extra.get(f"autopilot{i + 1}", []))
+                        + param_args + common + (["--serve"] if serve else []) + extra.get(f"autopilot{i + 1}", []))
         for a in (1, 2):
             procs.start(f"formation{a}", ["autopilot.formation_node", "--agent", str(a), "--controller", controller,
                                           "--separation", *map(str, s.separation_ned_m),
-                                          "--log", str(formation_logs[a - 1])] + common
+                                          "--log", str(formation_logs[a - 1])] + param_args + common
                         + extra.get(f"formation{a}", []))
         rec = Recorder(namespace, ports.zenoh, formation_logs)
         if main_thread:  # a native library must not have taken Ctrl-C away from us

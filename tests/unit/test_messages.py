@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from autopilot.messages import Estimate, L1Share, MessageError, Reference, Setpoint, key
+from autopilot.messages import VERSION, Estimate, L1Share, MessageError, Reference, Setpoint, key
 
 pytestmark = pytest.mark.unit
 
@@ -16,9 +16,11 @@ def test_round_trips_are_bit_exact():
     for a, b in ((e.position, d.position), (e.velocity, d.velocity), (e.quat, d.quat), (e.accel_body, d.accel_body)):
         assert np.array_equal(a, b)  # float64 on the wire: no quantisation
     assert d.thrust == e.thrust
-    r = Reference(10000, np.array([1.0, 2.0, -3.0]), np.array([0.1, 0.0, 0.0]), np.array([0.0, 28.28, 0.0]), 3, True)
+    r = Reference(10000, np.array([1.0, 2.0, -3.0]), np.array([0.1, 0.0, 0.0]), np.array([0.0, 28.28, 0.0]), 3, True,
+                  payload_mass_kg=150.3)
     rd = Reference.decode(r.encode())
     assert rd.finished and rd.mission_index == 3 and np.array_equal(rd.jump, r.jump)
+    assert rd.payload_mass_kg == 150.3  # float64 on the wire: the mission's mass exactly
     s = Setpoint(1, 20000, np.array([0.1, 2.4, -6.9]), 0.0, np.array([0.01, 0.0, 0.0]), np.array([0.002, -0.01]), 1)
     sd = Setpoint.decode(s.encode())
     assert sd.mode == 1 and np.array_equal(sd.accel, s.accel) and np.array_equal(sd.swing, s.swing)
@@ -30,7 +32,7 @@ def test_bad_payloads_are_named():
     buf = bytearray(Setpoint(1, 0, np.zeros(3)).encode())
     with pytest.raises(MessageError, match="Setpoint: 60 bytes"):
         Setpoint.decode(bytes(buf[:60]))
-    with pytest.raises(MessageError, match="expected version 1 type 3"):
+    with pytest.raises(MessageError, match=f"expected version {VERSION} type 3"):
         Setpoint.decode(Estimate(1, 0, np.zeros(3), np.zeros(3), np.zeros(4), np.zeros(3), 0.0).encode()[:len(buf)])
     bad = bytearray(buf)
     bad[16:24] = np.array([np.nan]).tobytes()
@@ -39,8 +41,8 @@ def test_bad_payloads_are_named():
 
 
 def test_keys_are_built_once_and_checked():
-    assert key("run7", "estimate", 1) == "slung/v1/run7/estimate/1"
-    assert key("run7", "reference") == "slung/v1/run7/reference"
+    assert key("run7", "estimate", 1) == f"slung/v{VERSION}/run7/estimate/1"
+    assert key("run7", "reference") == f"slung/v{VERSION}/run7/reference"
     for ns, topic, agent in (("a/b", "estimate", 1), ("x", "telemetry", None), ("x", "setpoint", 3)):
         with pytest.raises(ValueError):
             key(ns, topic, agent)

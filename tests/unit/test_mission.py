@@ -203,7 +203,8 @@ def test_reference_holds_before_start_and_steps_at_start():
 def test_horizontal_only_acceptance_ignores_height():
     items = items_from_local([("waypoint", (10.0, 0.0, -50.0), 1.0, 0.5)], HOME)
     for horizontal, expect in ((False, []), (True, [1.0])):
-        ex = MissionExecutor(items, HOME, SLOT1, [0.0, 0.0, -50.0], 60.0, horizontal_only=horizontal)
+        ex = MissionExecutor(items, HOME, SLOT1, [0.0, 0.0, -50.0], 60.0,
+                             acceptance="horizontal" if horizontal else "slot")
         ex.start(0.0)
         pos = item_local_ned(items[0], HOME) + SLOT1 + [0.0, 0.0, 3.0]  # 3 m low (SPEC-NOTES §5 option)
         done = [k * DT for k in range(300) for e in ex.update(k * DT, pos)[3] if e.kind == "reached"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot import control_params, estimator_params, nominal
+from autopilot import control_params, estimator_params, hover_thrust, nominal
 from autopilot.param_server import PARAMS, ParamServer
 from autopilot.params import ParamSpec, table
 
@@ -30,7 +30,8 @@ def param_set(name, value, ptype=mavlink.MAV_PARAM_TYPE_REAL32):
 
 def test_list_serves_the_union_with_index_and_count():
     server = ParamServer()
-    n_expected = len(nominal.PARAMS) + len(control_params.PARAMS) + len(estimator_params.PARAMS) + len(PARAMS)
+    n_expected = (len(nominal.PARAMS) + len(control_params.PARAMS) + len(estimator_params.PARAMS)
+                  + len(hover_thrust.PARAMS) + len(PARAMS))
     replies = send(server, mavlink.MAVLink_param_request_list_message(1, 1))
     assert len(replies) == n_expected  # every parameter once: the tables share no name
     assert [r.param_index for r in replies] == list(range(n_expected))
