@@ -17,12 +17,14 @@ from autopilot.params import ParamSpec, defaults, table
 
 PARAMS = table(
     # --- process noise (prediction) ---
-    ParamSpec("EKF_GYR_NOISE", math.radians(0.095), "rad/s", 1e-5, 1.0,
-              "gyro white noise, 1-sigma per IMU sample (Section 4.1: 0.095 deg/s); angle "
+    ParamSpec("EKF_GYR_NOISE", math.radians(0.095) * math.sqrt(5.0), "rad/s", 1e-5, 1.0,
+              "gyro white noise, 1-sigma per 500 Hz IMU sample: Section 4.1's 0.095 deg/s holds "
+              "for the 100 Hz onboard computer, x sqrt(500 / 100) = 0.212 deg/s; angle "
               "random walk added per step is (sigma dt)^2"),
-    ParamSpec("EKF_ACC_NOISE", 0.015, "m/s^2", 1e-4, 10.0,
-              "accelerometer white noise, 1-sigma per IMU sample (Section 4.1); velocity "
-              "random walk added per step is (sigma dt)^2"),
+    ParamSpec("EKF_ACC_NOISE", 0.015 * math.sqrt(5.0), "m/s^2", 1e-4, 10.0,
+              "accelerometer white noise, 1-sigma per 500 Hz IMU sample: Section 4.1's "
+              "0.015 m/s^2 holds for the 100 Hz onboard computer, x sqrt(500 / 100) = "
+              "0.0335 m/s^2; velocity random walk added per step is (sigma dt)^2"),
     ParamSpec("EKF_GYR_B_NOISE", 1.0e-5, "rad/s^1.5", 0.0, 1e-2,
               "gyro bias random walk; the paper's gyro has no bias drift, a MEMS in-run "
               "instability of ~0.002 deg/s per minute is allowed so the bias stays trackable"),

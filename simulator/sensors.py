@@ -7,12 +7,16 @@ evenly is refused with a ValueError.
 
 Error models (paper Section 4.1: zero-mean Gaussian white noise, constant accelerometer bias;
 values in ``simulator/truth.py``):
-    accel = R^T (f_cg + ...) lever arm, + b_acc + n,  n ~ N(0, accel_noise^2) per axis
-    gyro  = omega_b + b_gyro + n,                      n ~ N(0, gyro_noise^2)
+    accel = R^T (f_cg + ...) lever arm, + b_acc + n,  n ~ N(0, accel_noise_per_sample^2) per axis
+    gyro  = omega_b + b_gyro + n,                      n ~ N(0, gyro_noise_per_sample^2)
     mag   = R^T m_NED + n,                             n ~ N(0, mag_noise^2)
     baro  = p_ISA(home_alt - z) + n,                   n ~ N(0, baro_noise^2)
-    GNSS  = r_NED + e + n_p,  v_NED + n_v; per-axis sigmas (N, E, D) of the paper; e is an
-            optional first-order Gauss-Markov error, off (sigma 0) by default.
+    GNSS  = r_NED + e + n_p,  v_NED + n_v; per-axis sigmas (N, E, D) of the paper, per fix; e is
+            an optional first-order Gauss-Markov error, off (sigma 0) by default.
+The paper's IMU sigmas (0.015 m/s^2, 0.095 deg/s) are those of the onboard computer's 100 Hz
+samples; the per-sample figures are sqrt(500 / 100) larger, so that the 10 ms mean of five
+IMU samples has the paper's sigma (``Truth.imu_noise_scale``). The magnetometer and barometer
+sigmas are our own, per sample. The paper's Euler-angle noise feeds no sensor (``truth.py``).
 The noise comes from one numpy PCG64 Generator per vehicle and sensor, seeded by
 ``SeedSequence(seed, spawn_key=(vehicle, sensor))`` (the same child
 ``SeedSequence(seed).spawn(...)[vehicle].spawn(...)[sensor]`` gives), and is drawn one chunk
@@ -161,7 +165,8 @@ def sensors_step(frames, params, k, x, offset, accel_cg_ned, gravity, domega_b, 
         la1 = domega_b[2] * r[0] - domega_b[0] * r[2] + w2 * wr0 - w0 * wr2
         la2 = domega_b[0] * r[1] - domega_b[1] * r[0] + w0 * wr1 - w1 * wr0
         f0, f1, f2 = _rotate_to_body(q, accel_cg_ned[0], accel_cg_ned[1], accel_cg_ned[2] - gravity)
-        # Section 4.1: constant bias + Gaussian white noise, sigma_acc and sigma_omega
+        # Section 4.1: constant bias + Gaussian white noise, sigma_acc and sigma_omega scaled to
+        # the IMU rate (accel_sigma, gyro_sigma: per sample, the 100 Hz mean has the paper's)
         frame.accel[0] = f0 + la0 + par.accel_bias[0] + par.accel_sigma * noise[row, COL_ACC]
         frame.accel[1] = f1 + la1 + par.accel_bias[1] + par.accel_sigma * noise[row, COL_ACC + 1]
         frame.accel[2] = f2 + la2 + par.accel_bias[2] + par.accel_sigma * noise[row, COL_ACC + 2]
@@ -268,7 +273,10 @@ class SensorSuite:
         s = 1.0 if noise else 0.0
         p["accel_bias"] = truth.accel_bias[vehicle] if bias else (0.0, 0.0, 0.0)
         p["gyro_bias"] = truth.gyro_bias[vehicle] if bias else (0.0, 0.0, 0.0)
-        p["accel_sigma"], p["gyro_sigma"] = s * truth.accel_noise, s * truth.gyro_noise
+        # Section 4.1 sigmas are per 100 Hz onboard sample: per IMU sample x sqrt(500 / 100);
+        # Truth.imu_noise_scale refuses an onboard rate <= 0 or above the IMU rate
+        p["accel_sigma"] = s * truth.accel_noise_per_sample
+        p["gyro_sigma"] = s * truth.gyro_noise_per_sample
         p["mag_sigma"], p["baro_sigma"] = s * truth.mag_noise, s * truth.baro_noise
         p["gnss_pos_sigma"] = s * np.asarray(truth.gnss_pos_noise, float)
         p["gnss_vel_sigma"] = s * np.asarray(truth.gnss_vel_noise, float)

@@ -106,19 +106,39 @@ class Truth:
     span_payload: float = 1.0  # m, "load wingspan"
 
     # --- Sensors (Section 4.1; rates and the magnetometer/barometer are our choice) ---
+    # The paper states its sensor sigmas for the measurements its onboard computer reads at
+    # onboard_rate_hz. Our IMU samples at imu_rate_hz and the formation layer takes the mean of
+    # each 10 ms period, so the white noise added per IMU sample is the paper's figure scaled by
+    # sqrt(imu_rate_hz / onboard_rate_hz) (``accel_noise_per_sample``, ``gyro_noise_per_sample``):
+    # the 10 ms mean then has the paper's sigma. GNSS sigmas are per fix, as the paper's; the
+    # Euler-angle sigma has no sensor here (see ``attitude_noise``).
     imu_rate_hz: float = 500.0  # Hz, accelerometer + gyroscope, the autopilot's inner-loop rate
     mag_rate_hz: float = 100.0  # Hz
     baro_rate_hz: float = 50.0  # Hz
     gnss_rate_hz: float = 10.0  # Hz (HIL_GPS 5-10 Hz)
-    accel_noise: float = 0.015  # m/s^2, 1-sigma per sample, Section 4.1
-    gyro_noise: float = math.radians(0.095)  # rad/s, 1-sigma per sample, Section 4.1
-    attitude_noise: float = math.radians(0.018)  # rad, Euler-angle noise of the paper's AHRS, Section 4.1
-    accel_bias: tuple = ((0.015, -0.01, 0.002), (-0.004, 0.007, -0.02))  # m/s^2, body, vehicles 1, 2
+    onboard_rate_hz: float = 100.0  # Hz, the paper's onboard computer ("operates at a frequency of
+    # 100 Hz", sample time 0.01 s, Section 4.1): the rate at which accel_noise and gyro_noise hold
+    accel_noise: float = 0.015  # m/s^2, sigma_acc, Section 4.1: 1-sigma per axis of one sample at
+    # onboard_rate_hz (applied per IMU sample as accel_noise_per_sample)
+    gyro_noise: float = math.radians(0.095)  # rad/s, sigma_omega = 0.095 deg/s, Section 4.1: 1-sigma
+    # per axis of one sample at onboard_rate_hz (applied per IMU sample as gyro_noise_per_sample)
+    attitude_noise: float = math.radians(0.018)  # rad, sigma_alpha = 0.018 deg, Section 4.1: the
+    # Euler-angle noise of the paper's attitude measurement (its AHRS output). Applied to no sensor:
+    # our autopilot estimates its attitude with an EKF from the IMU, magnetometer and GNSS
+    # (autopilot/estimator.py) and reads no attitude sensor, so no simulated sensor carries this
+    # figure; it stays as the paper's value, a yardstick for the EKF's attitude error.
+    accel_bias: tuple = ((0.015, -0.01, 0.002), (-0.004, 0.007, -0.02))  # m/s^2, body, vehicles 1, 2,
+    # constant, Section 4.1 (a_bias_1, a_bias_2)
     gyro_bias: tuple = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # rad/s; the paper states none
-    mag_noise: float = 0.0005  # gauss, 1-sigma per axis per sample (our choice, ~0.13 deg heading)
-    baro_noise: float = 1.0  # Pa, 1-sigma (our choice, ~0.08 m)
-    gnss_pos_noise: tuple = (0.074, 0.074, 0.034)  # m, 1-sigma N, E, D, Section 4.1
-    gnss_vel_noise: tuple = (0.009, 0.009, 0.005)  # m/s, 1-sigma N, E, D, Section 4.1
+    mag_noise: float = 0.0005  # gauss, 1-sigma per axis per sample at mag_rate_hz (our choice, not the
+    # paper's: ~0.13 deg heading per sample)
+    baro_noise: float = 1.0  # Pa, 1-sigma per sample at baro_rate_hz (our choice, not the paper's:
+    # ~0.08 m)
+    gnss_pos_noise: tuple = (0.074, 0.074, 0.034)  # m, 1-sigma N, E, D per fix, Section 4.1
+    gnss_vel_noise: tuple = (0.009, 0.009, 0.005)  # m/s, 1-sigma N, E, D per fix, Section 4.1. Per
+    # fix (gnss_rate_hz), not scaled: a receiver delivers independent fixes at its own rate and the
+    # onboard computer holds the latest one between fixes (it averages none), so the error of
+    # the position and velocity it reads is the error of one fix.
 
     # --- Integration (Section 4.1) ---
     dt: float = 0.002  # s, fixed-step RK4 at 500 Hz
@@ -137,6 +157,32 @@ class Truth:
     def rotor_spins(self) -> np.ndarray:
         """(8,) +1 counter-clockwise seen from above (reaction yaw torque +z_B), -1 clockwise."""
         return self.rotor_spin_first * np.array([1.0, -1.0] * (N_ROTORS // 2))
+
+    @property
+    def imu_noise_scale(self) -> float:
+        """sqrt(imu_rate_hz / onboard_rate_hz) [-]: per-IMU-sample sigma over the paper's sigma.
+
+        The mean of n = imu_rate_hz / onboard_rate_hz samples of white noise of sigma s has
+        sigma s / sqrt(n); the paper's sigmas hold for the onboard computer's samples
+        (Section 4.1, 100 Hz), so each IMU sample gets s = sigma sqrt(n): sqrt(5) at 500 Hz.
+        The noise density sigma / sqrt(onboard_rate_hz) (1.5e-3 m/s^2/sqrt(Hz) = 153 ug/sqrt(Hz),
+        0.0095 deg/s/sqrt(Hz)) is the same at any IMU rate.
+        """
+        if not (self.onboard_rate_hz > 0.0 and self.imu_rate_hz >= self.onboard_rate_hz):
+            raise ValueError(f"Truth.onboard_rate_hz = {self.onboard_rate_hz} Hz: must be > 0 and not "
+                             f"above Truth.imu_rate_hz = {self.imu_rate_hz} Hz (the paper's sigmas "
+                             "hold for means of IMU samples)")
+        return math.sqrt(self.imu_rate_hz / self.onboard_rate_hz)
+
+    @property
+    def accel_noise_per_sample(self) -> float:
+        """m/s^2, accelerometer white noise 1-sigma per axis per IMU sample (0.0335 at 500 Hz)."""
+        return self.accel_noise * self.imu_noise_scale
+
+    @property
+    def gyro_noise_per_sample(self) -> float:
+        """rad/s, gyroscope white noise 1-sigma per axis per IMU sample (0.212 deg/s at 500 Hz)."""
+        return self.gyro_noise * self.imu_noise_scale
 
     @property
     def solidity(self) -> float:

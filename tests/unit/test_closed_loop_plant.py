@@ -121,15 +121,15 @@ def test_acceleration_bandwidth_five_times_formation_pole(lone):
 
     Bar (issue 3; formation.INNER_LOOP_SEPARATION): |G| > 0.707 at 5 x the formation closed
     loop's fastest pole, 0.9385 rad/s (linear_model.model_report, the paper's gains).
-    Measured |G| = 0.901 (phase -41 deg) at 4.69 rad/s; |G| = 0.776 at 8 rad/s and 0.660 at
+    Measured |G| = 0.911 (phase -41 deg) at 4.69 rad/s; |G| = 0.785 at 8 rad/s and 0.668 at
     11 rad/s, so the -3 dB frequency is ~9.5 rad/s = 10 x the formation pole (the design's
     11 rad/s lacks the rotors' roll damping, -2.07 rad/s^2 per rad/s on this plant).
     """
     w_min = linear_model.model_report()["min_inner_loop_bandwidth_radps"]
     assert w_min == pytest.approx(5 * 0.9385, rel=1e-3)  # `slung model --json`
-    assert _accel_gain(lone, w_min) > 1 / math.sqrt(2)  # measured 0.901
-    assert _accel_gain(lone, 8.0) > 1 / math.sqrt(2)  # measured 0.776: -3 dB above 8 rad/s
-    assert _accel_gain(lone, 11.0) < 1 / math.sqrt(2)  # measured 0.660: and below 11 rad/s
+    assert _accel_gain(lone, w_min) > 1 / math.sqrt(2)  # measured 0.911
+    assert _accel_gain(lone, 8.0) > 1 / math.sqrt(2)  # measured 0.785: -3 dB above 8 rad/s
+    assert _accel_gain(lone, 11.0) < 1 / math.sqrt(2)  # measured 0.668: and below 11 rad/s
 
 
 # ---------------------------------------------------------------------------- estimator
@@ -203,9 +203,9 @@ def _check_estimator(data, t_from=15.0):
 def test_estimator_hover_with_payload():
     """60 s hover with the payload, paper's sensor noise, 5 deg initial attitude error,
     unknown accelerometer and gyro biases. Measured (vehicle 1, vehicle 2; RMS over 15-60 s):
-    converged below 0.5 deg after 0.19 s, 0.39 s; tilt 0.122, 0.038 deg; yaw 0.037, 0.049 deg;
-    position N/E/D 0.010/0.007/0.003 m, 0.011/0.009/0.004 m; velocity <= 0.0032 m/s; gyro bias
-    error <= 2.1e-5 rad/s. Vehicle 1's 0.12 deg is its accelerometer x bias left unlearnt
+    converged below 0.5 deg after 0.19 s, 0.39 s; tilt 0.116, 0.051 deg; yaw 0.030, 0.069 deg;
+    position N/E/D 0.010/0.007/0.004 m, 0.010/0.008/0.003 m; velocity <= 0.0032 m/s; gyro bias
+    error <= 2.2e-5 rad/s. Vehicle 1's 0.12 deg is its accelerometer x bias left unlearnt
     (estimate error 0.020 m/s^2 = g x 0.12 deg): tilt and horizontal accelerometer bias are
     not separable in a steady hover."""
     _check_estimator(_fly_with_payload(None))
@@ -214,8 +214,8 @@ def test_estimator_hover_with_payload():
 def test_estimator_manoeuvre_with_payload():
     """60 s of manoeuvring with the payload (15 m North, 10 m East, back and 5 m up,
     smoothstep legs of 15 s, SPEC-NOTES §2 shape), otherwise as the hover test. Measured:
-    tilt 0.086, 0.104 deg RMS (max 0.17, 0.23 deg); yaw 0.062, 0.049 deg; position <= 0.014 m;
-    velocity <= 0.0031 m/s; projection difference <= 0.044 m (0.15 % of the distance from home)."""
+    tilt 0.077, 0.130 deg RMS (max after 15 s 0.23, 0.27 deg); yaw 0.067, 0.046 deg; position
+    <= 0.014 m; velocity <= 0.0030 m/s; projection difference <= 0.044 m (0.15 % of the distance from home)."""
     legs = [Leg(0.0, 15.0, (0, 0, 0), (15, 0, 0)), Leg(15.0, 30.0, (15, 0, 0), (15, 10, 0)),
             Leg(30.0, 45.0, (15, 10, 0), (0, 0, -5)), Leg(45.0, 60.0, (0, 0, -5), (0, 0, -5))]
     _check_estimator(_fly_with_payload(lambda t: smoothstep_trajectory(legs, t)))
@@ -254,8 +254,8 @@ def test_single_scenario_follows_pd_double_integrator():
     the setpoint through a first-order lag at the design's inner bandwidth, tau = 1 / 11 s
     (rate_control.py docstring): tau x^(3) + x^(2) + K_d x^(1) + K_p x = a(t). Its pulse
     response peaks at 0.656 m at t = 7.35 s (scipy.signal.lsim; the lag-free analytic pulse
-    a (1 - (1 + t) e^-t) - (same, 2 s later) peaks at 0.632 m). Measured: 0.665 m above the
-    position at the step's start (+1.4 %), largest deviation from the model 0.017 m.
+    a (1 - (1 + t) e^-t) - (same, 2 s later) peaks at 0.632 m). Measured: 0.661 m above the
+    position at the step's start (+0.7 %), largest deviation from the model 0.018 m.
     """
     from scipy import signal
 
@@ -267,8 +267,8 @@ def test_single_scenario_follows_pd_double_integrator():
     a = np.where((r.t >= step.start_s) & (r.t < step.end_s), step.accel_ned[0], 0.0)
     tau = 1.0 / DESIGN_ATT_BW_RAD_S
     _, model, _ = signal.lsim(signal.lti([1.0], [tau, 1.0, KD, KP]), a, r.t)
-    assert x.max() == pytest.approx(model.max(), rel=0.05)  # measured +1.4 %
-    assert np.abs(x - model).max() < 0.05  # measured 0.017 m (noise, 10 ms setpoint hold)
+    assert x.max() == pytest.approx(model.max(), rel=0.05)  # measured +0.7 %
+    assert np.abs(x - model).max() < 0.05  # measured 0.018 m (noise, 10 ms setpoint hold)
 
 
 def test_single_scenario_loader_names_field(tmp_path):

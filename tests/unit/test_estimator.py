@@ -6,7 +6,8 @@ sinusoidal accelerations (0.3, 0.47, 0.14 m/s^2 peak N/E/D), roll/pitch motion a
 yaw swing. Attitude from analytic ZYX Euler angles; body rates from the ZYX Euler kinematic
 equations (p = phi' - psi' sin(theta), ...; Stevens & Lewis, Aircraft Control and
 Simulation, ch. 1); specific force
-f = R^T (a - g). Sensors: the paper's Section 4.1 noise and the vehicle-1 accelerometer bias,
+f = R^T (a - g). Sensors: the paper's Section 4.1 noise (IMU sigmas x sqrt(5) per 500 Hz
+sample, as simulator/truth.py) and the vehicle-1 accelerometer bias,
 a gyro bias of 0.03-0.05 deg/s (ours), the project's magnetic field (simulator/truth.py
 values, WMM), ISA pressure with 1 Pa noise. Seeded numpy Generator.
 """
@@ -31,7 +32,9 @@ HOME = (math.radians(45.5026), math.radians(9.1560), 122.0)
 MAG_NED = np.array([0.2170, 0.0120, 0.4090])  # gauss, simulator/truth.py (WMM, ~2025)
 ACC_BIAS = np.array([0.015, -0.01, 0.002])  # m/s^2, paper Section 4.1, vehicle 1
 GYR_BIAS = np.radians([0.05, -0.04, 0.03])  # rad/s, our choice (paper: none)
-SIG_G, SIG_A = math.radians(0.095), 0.015  # paper Section 4.1
+# per 500 Hz sample: the paper's 0.095 deg/s and 0.015 m/s^2 hold for the 100 Hz onboard
+# computer (Section 4.1), x sqrt(500 / 100) per IMU sample as the simulator's sensors (truth.py)
+SIG_G, SIG_A = math.radians(0.095) * math.sqrt(5.0), 0.015 * math.sqrt(5.0)
 SIG_P, SIG_V = np.array([0.074, 0.074, 0.034]), np.array([0.009, 0.009, 0.005])  # Section 4.1
 SIG_MAG, SIG_BARO = 0.0005, 1.0  # gauss, Pa (simulator/truth.py choices)
 P_HOVER = np.array([2.0, -3.0, -50.0])  # m, NED about HOME
@@ -164,13 +167,14 @@ def test_hover_tilt_at_the_unobservability_floor(run):
 def test_manoeuvre_tilt_yaw_position_velocity(run):
     m = MANOEUVRE(run)
     # bar 0.2 deg; once manoeuvring and yawing separate tilt from bias it is noise limited
-    # (measured 0.03 deg): regression bound 0.06 deg
+    # (measured 0.039 deg): regression bound 0.06 deg
     assert _rms(run["tilt"], m) < 0.06
     # yaw: heading noise 0.02 rad averaged at 100 Hz plus tan(62 deg) x tilt error (~0.1 deg);
-    # measured 0.05 (hover 0.05) deg; bound 0.3 deg
+    # measured 0.06 (hover 0.07) deg; bound 0.3 deg
     assert _rms(run["yaw"], m) < 0.3 and _rms(run["yaw"], HOVER(run)) < 0.3
     # position: GNSS 0.074 / 0.034 m at 10 Hz smoothed by 0.009 m/s velocity -> ~1 cm
-    # (measured 0.011 m 3-D RMS); velocity vs 0.009 / 0.005 m/s GNSS (measured 0.004 m/s)
+    # (measured 0.011 m 3-D RMS); velocity vs 0.009 / 0.005 m/s GNSS (measured 0.0046 m/s,
+    # hover 0.0051 m/s)
     assert _rms(run["pos_err"], m) < 0.03
     assert _rms(run["vel_err"], m) < 0.008
     assert _rms(run["pos_err"], HOVER(run)) < 0.03 and _rms(run["vel_err"], HOVER(run)) < 0.008
@@ -196,8 +200,8 @@ def test_converges_from_5_deg_attitude_error_with_unknown_biases(run):
     assert tilt[(t >= 3.0) & (t < T_HOVER)].max() < 0.2
     assert np.abs(run["yaw"][t >= 3.0]).max() < 0.5
     # When the manoeuvre starts, the hover's hidden horizontal bias becomes observable and
-    # moves from the tilt into the bias states: a transient peak (measured 0.22-0.26 deg)
-    # within 0.3 deg, then the manoeuvre RMS of 0.03 deg.
+    # moves from the tilt into the bias states: a transient peak (measured 0.20 deg, seed 2024)
+    # within 0.3 deg, then the manoeuvre RMS of 0.04 deg.
     assert tilt[t >= T_HOVER].max() < 0.3
 
 

@@ -3,11 +3,13 @@ import math
 
 import numpy as np
 import pytest
+from numba import njit
 
 from simulator import geodesy, layout
 from simulator import sensors as sn
 from simulator.atmosphere import gravity_wgs84
 from simulator.frames import euler_to_quat, quat_to_dcm
+from simulator.sensors import sensors_step
 from simulator.truth import TRUTH
 
 pytestmark = pytest.mark.unit
@@ -37,6 +39,14 @@ def run(suite, x, n_steps, accel=ZERO3, gravity=9.80665, domega=ZERO3, k0=0):
 
 
 # ----------------------------------------------------------------------------- statistics
+# The paper's IMU sigmas hold for the onboard computer's 100 Hz samples (Section 4.1: "operates
+# at a frequency of 100 Hz"); the 500 Hz IMU adds sqrt(500 / 100) times as much per sample, so
+# the 10 ms mean of five samples has the paper's figure (simulator/truth.py, README "Sensor noise").
+SIGMA_ACC_PAPER = 0.015  # m/s^2, sigma_acc, paper Section 4.1
+SIGMA_GYRO_PAPER = math.radians(0.095)  # rad/s, sigma_omega = 0.095 deg/s, paper Section 4.1
+PER_SAMPLE = math.sqrt(500.0 / 100.0)  # IMU rate 500 Hz over the onboard computer's 100 Hz
+SIGMA_ACC_500 = SIGMA_ACC_PAPER * PER_SAMPLE  # 0.03354 m/s^2 per 500 Hz sample
+SIGMA_GYRO_500 = SIGMA_GYRO_PAPER * PER_SAMPLE  # 0.2124 deg/s per 500 Hz sample
 N_STAT = 100_000
 GYRO_BIAS = ((0.002, -0.001, 0.0005), (-0.0015, 0.0025, -0.003))  # rad/s, test values (truth has 0)
 # every sensor sampled at 500 Hz so that 100 000 steps give 100 000 samples of each
@@ -62,16 +72,73 @@ def rest_frames(request):
 
 def test_accelerometer_at_rest(rest_frames):
     # A resting, level IMU reads the specific force [0, 0, -g] in FRD (gravity is not sensed,
-    # the support force pointing up is), plus the paper's bias a_bias_i and sigma_acc (Section 4.1)
+    # the support force pointing up is), plus the paper's bias a_bias_i (Section 4.1) and per
+    # 500 Hz sample sigma_acc sqrt(5) = 0.0335 m/s^2 (measured within 0.1 % on every axis)
     vehicle, g, f = rest_frames
-    expected = np.array([0.0, 0.0, -g]) + np.array(TRUTH.accel_bias[vehicle])
-    check_mean_std(f["accel"], expected, TRUTH.accel_noise, "accel")
+    expected = np.array([0.0, 0.0, -g]) + np.array([(0.015, -0.01, 0.002), (-0.004, 0.007, -0.02)][vehicle])
+    check_mean_std(f["accel"], expected, SIGMA_ACC_500, "accel")
 
 
 def test_gyroscope_at_rest(rest_frames):
-    # sigma_omega = 0.095 deg/s (paper Section 4.1) and the configured bias
+    # per 500 Hz sample sigma_omega sqrt(5) = 0.2124 deg/s (paper Section 4.1: 0.095 deg/s at
+    # 100 Hz) and the configured bias (measured within 0.5 % on every axis)
     vehicle, _, f = rest_frames
-    check_mean_std(f["gyro"], np.array(GYRO_BIAS[vehicle]), TRUTH.gyro_noise, "gyro")
+    check_mean_std(f["gyro"], np.array(GYRO_BIAS[vehicle]), SIGMA_GYRO_500, "gyro")
+
+
+@njit(cache=False)
+def _imu_steps(frames, params, k0, n, x, offset, gravity, noise, gm_state, out):
+    """sensors_step at k0 .. k0 + n - 1 (one noise chunk), at rest; accel, gyro into out (n, 6)."""
+    zero = np.zeros(3)
+    for i in range(n):
+        sensors_step(frames, params, k0 + i, x, offset, zero, gravity, zero, noise, gm_state)
+        for a in range(3):
+            out[i, a] = frames[0].accel[a]
+            out[i, 3 + a] = frames[0].gyro[a]
+
+
+def imu_at_rest(suite, x, n_steps, gravity):
+    """(n_steps, 6) accel [m/s^2], gyro [rad/s] of ``suite`` at rest, chunk by chunk."""
+    out = np.empty((n_steps, 6))
+    c = suite.chunk_steps
+    for k0 in range(0, n_steps, c):
+        suite.refill(k0)
+        _imu_steps(suite.frames, suite.params_array, k0, min(c, n_steps - k0), x, suite.offset,
+                   gravity, suite.noise, suite.gm_state, out[k0:k0 + c])
+    return out
+
+
+@pytest.mark.parametrize("vehicle", [0, 1], ids=["agent1", "agent2"])
+def test_imu_10ms_mean_has_the_papers_sigma(vehicle):
+    # What the 100 Hz onboard computer sees: the mean of each 10 ms period's five 500 Hz samples
+    # (the formation layer's input) has the paper's sigma_acc = 0.015 m/s^2 and sigma_omega =
+    # 0.095 deg/s (golden values: paper Section 4.1), within 2 % over 100 000 means per axis
+    # (the estimate's own 1-sigma is 1 / sqrt(2 N) = 0.22 %); mean = bias within 3 sigma / sqrt(N).
+    # Measured (seed 31, both vehicles, every axis): 0.01499-0.01505 m/s^2, 0.0948-0.0955 deg/s.
+    n_means = 100_000
+    g = 9.80665
+    suite = sn.SensorSuite(STAT_TRUTH, vehicle, seed=31)
+    imu = imu_at_rest(suite, rest_state(vehicle), 5 * n_means, g)
+    means = imu.reshape(n_means, 5, 6).mean(axis=1)
+    acc_bias = np.array([(0.015, -0.01, 0.002), (-0.004, 0.007, -0.02)][vehicle])  # Section 4.1
+    check_mean_std(means[:, :3], np.array([0.0, 0.0, -g]) + acc_bias, SIGMA_ACC_PAPER, "accel 10 ms")
+    check_mean_std(means[:, 3:], np.array(GYRO_BIAS[vehicle]), SIGMA_GYRO_PAPER, "gyro 10 ms")
+    # and the per-sample noise is white: lag-1 correlation within 4 / sqrt(5 N) of zero, so
+    # the five samples of a period are independent (the sqrt(5) is the whole story)
+    e = imu[:, 0] - imu[:, 0].mean()
+    assert abs(np.dot(e[:-1], e[1:]) / np.dot(e, e)) < 4.0 / math.sqrt(e.size)
+
+
+def test_onboard_rate_above_the_imu_rate_is_refused():
+    # The paper's sigmas hold for means of IMU samples: an onboard rate above the IMU rate
+    # (here 1000 Hz > 500 Hz) or <= 0 has no per-sample figure and is refused, naming the field
+    for rate in (1000.0, 0.0):
+        with pytest.raises(ValueError, match="onboard_rate_hz"):
+            sn.SensorSuite(TRUTH.replace(onboard_rate_hz=rate), 0, seed=1)
+    # an IMU at the onboard rate itself takes the paper's sigma unscaled (scale 1 within 1e-15)
+    suite = sn.SensorSuite(TRUTH.replace(imu_rate_hz=100.0), 0, seed=1)
+    assert suite.params["accel_sigma"] == pytest.approx(SIGMA_ACC_PAPER, rel=1e-15)
+    assert suite.params["gyro_sigma"] == pytest.approx(SIGMA_GYRO_PAPER, rel=1e-15)
 
 
 def test_magnetometer_at_rest(rest_frames):
@@ -260,13 +327,14 @@ def test_optional_gauss_markov_gnss_error():
 
 
 def test_seeding_scheme_is_the_documented_spawn_tree():
-    # The IMU noise of vehicle 2 is sigma_acc times the standard normals of
+    # The IMU noise of vehicle 2 is the per-sample sigma (Section 4.1's sigma_acc, sigma_omega
+    # times sqrt(500 / 100)) times the standard normals of
     # Generator(PCG64(SeedSequence(seed).spawn(2)[1].spawn(5)[IMU])), 6 per sample (accel, gyro),
     # so any tool can reproduce the stream (numpy SeedSequence spawn keys)
     seed, n = 77, 1500
     f = run(sn.SensorSuite(TRUTH, 1, seed=seed, bias=False), rest_state(1), n, gravity=9.8)
     child = np.random.SeedSequence(seed).spawn(2)[1].spawn(len(sn.SENSOR_NAMES))[sn.IMU]
     draws = np.random.Generator(np.random.PCG64(child)).standard_normal((n, 6))
-    noise = (f["accel"] - np.array([0.0, 0.0, -9.8])) / TRUTH.accel_noise
+    noise = (f["accel"] - np.array([0.0, 0.0, -9.8])) / SIGMA_ACC_500
     assert np.max(np.abs(noise - draws[:, :3])) < 1e-9
-    assert np.max(np.abs(f["gyro"] / TRUTH.gyro_noise - draws[:, 3:])) < 1e-12
+    assert np.max(np.abs(f["gyro"] / SIGMA_GYRO_500 - draws[:, 3:])) < 1e-12
