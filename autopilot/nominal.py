@@ -31,10 +31,29 @@ PARAMS = table(
     # d = 8 / (3 pi) * 680.0 * 0.0291 = 16.8 N m s (damping ratio of the held pendulum 5e-4).
     ParamSpec("LOAD_DRAG_D", 16.8, "N m s", 0.0, 1000.0,
               "swing drag coefficient d of Eq. (21): payload drag linearised at a 2 deg swing (SPEC-NOTES §7)"),
+    # the payload's quadratic drag itself (the swing estimator's process model uses it whole, on
+    # the payload velocity in still air): F = -1/2 rho C_d A |v| v, Table B.1, SPEC-NOTES §7
+    ParamSpec("LOAD_CD", 0.5, "-", 0.0, 5.0, "payload drag coefficient C_d, a sphere (Table B.1, SPEC-NOTES §7)"),
+    ParamSpec("LOAD_AREA", 0.785, "m^2", 0.0, 100.0, "payload reference area A_l = pi 0.5^2 (Table B.1)"),
+    # --- vehicle aerodynamics (what the cable-force reading of the swing estimator subtracts) ---
+    ParamSpec("AIR_DENSITY", 1.225, "kg/m^3", 0.5, 1.5,
+              "air density the drag models assume: ISA sea level (Section 4.1; tc1 flies at 142 m: 1.208)"),
+    ParamSpec("VEH_DRAG_AX", 0.22, "m^2", 0.0, 10.0,
+              "frame flat-plate drag area along x_B, F = -1/2 rho A |V| V per body axis (Table B.1)"),
+    ParamSpec("VEH_DRAG_AY", 0.22, "m^2", 0.0, 10.0, "frame flat-plate drag area along y_B (Table B.1)"),
+    ParamSpec("VEH_DRAG_AZ", 1.03, "m^2", 0.0, 10.0, "frame flat-plate drag area along z_B (Table B.1)"),
     # --- rotor model: identified on a static-thrust test at hover, ISA sea level (k_T, k_Q of the
     # bench rotor: thrust and torque over Omega^2 at zero wind; constant at all speeds) ---
     ParamSpec("ROT_KT", 3.4041e-3, "N s^2", 1e-5, 1.0, "rotor thrust coefficient: T = k_T Omega^2"),
     ParamSpec("ROT_KQ", 1.970e-4, "N m s^2", 1e-7, 1.0, "rotor torque coefficient: Q = k_Q Omega^2"),
+    # in-plane (H) force of a rotor in edgewise flow at hover inflow, the rotor's momentum drag
+    # (PX4's EKF2_MCOEF idea): H = -c_H Omega V_inplane, from the same identification as k_T
+    # (blade element + uniform inflow with Table B.1 blade data at the hover inflow ratio
+    # 0.0867: c_H = rho A R [(sigma a / 4) lambda (theta_0 L1 + theta_t L2) + (sigma cd0 / 2) D2]);
+    # constant within 0.1 % for rotor thrusts 120-180 N and in-plane speeds to 2 m/s. Per vehicle
+    # at hover (8 rotors, 208 rad/s): 4.3 N per m/s, i.e. 0.75 deg of swing reading at 1.5 m/s.
+    ParamSpec("ROT_HCOEF", 2.566e-3, "N s^2/m", 0.0, 1.0,
+              "rotor in-plane force per rotor speed and in-plane airspeed: H = c_H Omega V (momentum drag)"),
     ParamSpec("ROT_RHO_REF", 1.225, "kg/m^3", 0.5, 1.5, "air density at which ROT_KT, ROT_KQ were identified (ISA sea level)"),
     ParamSpec("ROT_RHO_COMP", 1.0, "-", 0.0, 1.0,
               "1: scale the rotor model by the air density from the barometer (p / (R T)), as ArduPilot's "

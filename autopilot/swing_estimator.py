@@ -8,10 +8,16 @@ three-state Kalman filter on x = [zeta, zeta_dot, b] (b: unmodelled swing accele
 
 Per vehicle i, every formation period (10 ms):
   a_i = R_i f_i + g e3                         inertial acceleration, Eq. (2)  [m/s^2]
-  F_i = m R_i f_i + k_i T_i R_i e3             cable force on vehicle i, NED   [N]
-since f_i = (thrust + cable + aero) / m in body axes, thrust = -T_i z_B (aero neglected);
-T_i is the commanded collective thrust passed through the rotor lag ROT_TAU and k_i a
-thrust-scale factor calibrated on line (below). The cable runs from the hook
+  F_i = m R_i f_i + k_i T_i R_i e3 - A_i       cable force on vehicle i, NED   [N]
+since f_i = (thrust + cable + aero) / m in body axes, thrust = -T_i z_B; T_i is the commanded
+collective thrust passed through the rotor lag ROT_TAU and k_i a thrust-scale factor
+calibrated on line (below). A_i = R_i A_b is the vehicle's aerodynamic force in still air (no
+wind estimate exists onboard), from its estimated velocity V = R_i^T v_i (body):
+  A_b = -c_H Omega_sum [V_x, V_y, 0] - 1/2 rho [A_x |V_x| V_x, A_y |V_y| V_y, A_z |V_z| V_z],
+the rotors' in-plane H force (ROT_HCOEF, Omega_sum = sqrt(n T_i / k_T) for n equal rotor speeds)
+and the frame drag (VEH_DRAG_A*, Table B.1). Unmodelled, the H force alone, 4.3 N per m/s per
+vehicle, reads as a swing of 0.5 deg per m/s of forward speed (tc1 flies at up to 2 m/s).
+The cable runs from the hook
 H_i = r_i + h R_i e3 (h = SWG_HOOK_DZ, 5 cm below the CG, Table B.1, SPEC-NOTES §7) toward
 the payload, so r_l ~= H_i + L F_i / |F_i|. Both estimates are averaged (the separation-
 direction errors of the two cancel to first order) and zeta is read with the point-mass
@@ -19,9 +25,12 @@ model's inverse of Eq. (8), relative to the CG midpoint as the paper defines it.
 
 Prediction: the payload equation of the point-mass model projected on e = dw/dzeta / l (the
 cable forces drop out, Eqs. (8)-(21)):
-  l zeta_ddot = e . (g e3 - a_m - w_vp - (dw/dgamma) gamma_ddot) - d zeta_dot / (m_l l) + l b,
+  l zeta_ddot = e . (g e3 - a_m - w_vp - (dw/dgamma) gamma_ddot + D_l / m_l) + l b,
 with a_m = (a_1 + a_2) / 2, gamma_ddot = a_1 - a_2 from the accelerometers, w = r_l - r_m and
-w_vp its velocity-product acceleration (``pointmass_model.offset_jet``).
+w_vp its velocity-product acceleration (``pointmass_model.offset_jet``). D_l is the payload's
+quadratic drag in still air (SPEC-NOTES §7, LOAD_CD, LOAD_AREA): D_l = -1/2 rho C_d A |v_l| v_l
+on the payload velocity v_l = v_m + dw/dt (Eq. 8 differentiated, v_m = (v_1 + v_2) / 2 from
+the vehicles' estimates); for a held pendulum it is Eq. (21)'s d term before linearisation.
 
 Thrust-scale calibration: with rigid cables the payload lies in the plane bisecting H_1 H_2,
 so c_i . y = -/+ |H_1 - H_2| / (2 L) (y the unit vector H_2 -> H_1). Each step a Newton step
@@ -41,7 +50,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.ekf_predict import quat_to_dcm
-from autopilot.nominal import G_NOMINAL, PARAMS as NOMINAL
+from autopilot.nominal import G_NOMINAL, PARAMS as NOMINAL, rotor_positions
 from autopilot.params import ParamSpec, table
 from autopilot.pointmass_model import offset_jet, payload_position, swing_angle
 
@@ -55,7 +64,7 @@ PARAMS = table(
     ParamSpec("SWG_Q_ACC", 1.0e-6, "rad^2/s^3", 0.0, 1.0,
               "white swing-acceleration process noise PSD (model errors of the pendulum prediction)"),
     ParamSpec("SWG_Q_BIAS", 1.0e-6, "rad^2/s^5", 0.0, 1.0,
-              "random-walk PSD of b, the unmodelled swing acceleration (payload aero, cable elasticity)"),
+              "random-walk PSD of b, the unmodelled swing acceleration (wind on the payload, cable elasticity)"),
     ParamSpec("SWG_INIT_RATE", 0.2, "rad/s", 1e-4, 10.0,
               "initial 1-sigma of zeta_dot (the filter starts at zeta_dot = 0)"),
     ParamSpec("SWG_INIT_BIAS", 0.02, "rad/s^2", 1e-6, 10.0,
@@ -79,10 +88,13 @@ PARAMS = table(
 )
 
 # packed parameter vector
-(P_M, P_ML, P_L, P_G, P_D, P_TAU, P_ACC, P_ATT, P_POS, P_QA, P_QB, P_IR, P_IB, P_ROK,
- P_TMIN, P_GATE, P_REJ, P_HOOK, P_KTAU, P_KLIM, P_DTMAX) = range(21)
-N_PRM = 21
-_NOMINAL_KEYS = ("VEH_MASS", "LOAD_MASS", "CABLE_LEN", "LOAD_DRAG_D", "ROT_TAU")
+(P_M, P_ML, P_L, P_G, P_TAU, P_RHO, P_LCD, P_LAREA, P_AX, P_AY, P_AZ, P_HC, P_KT, P_NROT,
+ P_ACC, P_ATT, P_POS, P_QA, P_QB, P_IR, P_IB, P_ROK, P_TMIN, P_GATE, P_REJ, P_HOOK, P_KTAU, P_KLIM,
+ P_DTMAX) = range(29)
+N_PRM = 29
+_NOMINAL_KEYS = ("VEH_MASS", "LOAD_MASS", "CABLE_LEN", "ROT_TAU", "AIR_DENSITY", "LOAD_CD", "LOAD_AREA",
+                 "VEH_DRAG_AX", "VEH_DRAG_AY", "VEH_DRAG_AZ", "ROT_HCOEF", "ROT_KT")
+N_ROTORS = rotor_positions().shape[0]  # 8, the octa-X of autopilot/nominal.py
 _SWG_KEYS = ("SWG_ACC_NSE", "SWG_ATT_NSE", "SWG_POS_NSE", "SWG_Q_ACC", "SWG_Q_BIAS",
              "SWG_INIT_RATE", "SWG_INIT_BIAS", "SWG_RATE_OK", "SWG_TEN_MIN", "SWG_GATE",
              "SWG_REJ_TIME", "SWG_HOOK_DZ", "SWG_KT_TAU", "SWG_KT_LIM", "SWG_DT_MAX")
@@ -97,8 +109,10 @@ E_NONFINITE, E_SHAPE, E_QNORM, E_THRUST, E_TIME, E_GEOM = 100, 200, 300, 400, 50
 def pack_params(values: dict[str, float] | None = None) -> np.ndarray:
     """(N_PRM,) float64 vector for :func:`swing_step`: defaults overridden by ``values``.
 
-    Accepts the SWG_* names above and the nominal names VEH_MASS, LOAD_MASS, CABLE_LEN,
-    LOAD_DRAG_D, ROT_TAU of ``autopilot/nominal.py``; each is range-checked.
+    Accepts the SWG_* names above and the nominal names of ``autopilot/nominal.py`` in
+    ``_NOMINAL_KEYS`` (masses, cable length, rotor lag and the drag models); each is range-checked.
+    Setting ROT_HCOEF and VEH_DRAG_A* to 0 removes the vehicle aerodynamics from the cable-force
+    reading, LOAD_CD = 0 the payload drag from the prediction.
     """
     vals = {k: NOMINAL[k].default for k in _NOMINAL_KEYS}
     vals.update({k: PARAMS[k].default for k in _SWG_KEYS})
@@ -110,9 +124,11 @@ def pack_params(values: dict[str, float] | None = None) -> np.ndarray:
         vals[name] = spec.check(v)
     out = np.empty(N_PRM)
     out[P_G] = G_NOMINAL
-    for i, name in ((P_M, "VEH_MASS"), (P_ML, "LOAD_MASS"), (P_L, "CABLE_LEN"), (P_D, "LOAD_DRAG_D"),
-                    (P_TAU, "ROT_TAU")):
+    for i, name in ((P_M, "VEH_MASS"), (P_ML, "LOAD_MASS"), (P_L, "CABLE_LEN"), (P_TAU, "ROT_TAU"),
+                    (P_RHO, "AIR_DENSITY"), (P_LCD, "LOAD_CD"), (P_LAREA, "LOAD_AREA"), (P_AX, "VEH_DRAG_AX"),
+                    (P_AY, "VEH_DRAG_AY"), (P_AZ, "VEH_DRAG_AZ"), (P_HC, "ROT_HCOEF"), (P_KT, "ROT_KT")):
         out[i] = vals[name]
+    out[P_NROT] = N_ROTORS
     for i, name in enumerate(_SWG_KEYS):
         out[P_ACC + i] = vals[name]
     return out
@@ -129,11 +145,14 @@ def _dcm(q):
 
 
 @njit(cache=True)
-def swing_accel(gam, gam_d, gam_dd, a_m, zeta, zeta_d, b, prm):
-    """(zeta_ddot [rad/s^2], d zeta_ddot / d zeta [1/s^2]) of the payload equation (module doc).
+def swing_accel(gam, gam_d, gam_dd, a_m, v_m, zeta, zeta_d, b, prm):
+    """Payload equation of the module doc: (zeta_ddot [rad/s^2], d zeta_ddot / d zeta [1/s^2],
+    d zeta_ddot / d zeta_dot [1/s]).
 
     gam, gam_d, gam_dd : (3,) separation r_1 - r_2 and its first two derivatives [m, m/s, m/s^2];
-    a_m : (3,) midpoint acceleration [m/s^2]; b : unmodelled swing acceleration [rad/s^2].
+    a_m, v_m : (3,) midpoint acceleration [m/s^2] and velocity [m/s] (NED); b : unmodelled swing
+    acceleration [rad/s^2]. The payload drag D_l acts on v_l = v_m + dw/dt in still air; its
+    zeta derivative (through e) is left out of the second output (second order in the drag).
     """
     L = prm[P_L]
     w = np.empty((3, 3))
@@ -151,8 +170,18 @@ def swing_accel(gam, gam_d, gam_dd, a_m, zeta, zeta_d, b, prm):
             acc += prm[P_G]
         s_e += wz[1, k] * acc
         s_l += wz[0, k] * acc
-    zdd = s_e / (l * l) - prm[P_D] * zeta_d / (prm[P_ML] * l * l) + b
-    return zdd, -s_l / (l * l)  # d e / d zeta = -l_hat
+    zdd = s_e / (l * l) + b
+    dzd = 0.0
+    kd = 0.5 * prm[P_RHO] * prm[P_LCD] * prm[P_LAREA]  # D_l = -kd |v_l| v_l [N]
+    if kd > 0.0 and prm[P_ML] > 0.0:
+        vl = v_m + w[1]  # payload velocity, air at rest [m/s]
+        sp = math.sqrt(vl[0] ** 2 + vl[1] ** 2 + vl[2] ** 2)
+        ev = wz[1, 0] * vl[0] + wz[1, 1] * vl[1] + wz[1, 2] * vl[2]  # l e . v_l
+        c = kd / (prm[P_ML] * l * l)
+        zdd -= c * sp * ev  # e . D_l / (m_l l)
+        if sp > 0.0:
+            dzd = -c * (sp * l * l + ev * ev / sp)  # d v_l / d zeta_dot = l e
+    return zdd, -s_l / (l * l), dzd  # d e / d zeta = -l_hat
 
 
 @njit(cache=True)
@@ -217,12 +246,35 @@ def _init_filter(st, zm, var, prm):
 
 
 @njit(cache=True)
-def _thrust_and_forces(st, prm, first, dt, T1, T2, R1, R2, f1, f2, r1, r2, acc, Fb, F, hook):
+def vehicle_aero(R, v, T, prm, out):
+    """Aerodynamic force A_i [N] (NED, into out (3,)) on a vehicle in still air (module doc).
+
+    R (3, 3) body->NED; v (3,) NED velocity [m/s]; T [N] collective thrust (its rotor speeds
+    Omega_j = sqrt(T / (n k_T)), all equal): rotor H force -c_H Omega_sum V_xy plus the frame's
+    flat-plate drag -1/2 rho A_k |V_k| V_k per body axis (V = R^T v).
+    """
+    osum = math.sqrt(max(T, 0.0) * prm[P_NROT] / prm[P_KT])  # sum of the rotor speeds [rad/s]
+    hq = 0.5 * prm[P_RHO]
+    ab = np.empty(3)
+    for j in range(3):
+        vb = R[0, j] * v[0] + R[1, j] * v[1] + R[2, j] * v[2]
+        area = prm[P_AX] if j == 0 else (prm[P_AY] if j == 1 else prm[P_AZ])
+        ab[j] = -hq * area * abs(vb) * vb
+        if j < 2:
+            ab[j] -= prm[P_HC] * osum * vb
+    for k in range(3):
+        out[k] = R[k, 0] * ab[0] + R[k, 1] * ab[1] + R[k, 2] * ab[2]
+
+
+@njit(cache=True)
+def _thrust_and_forces(st, prm, first, dt, T1, T2, R1, R2, f1, f2, r1, r2, v1, v2, acc, Fb, F, hook):
     """Lagged thrust, accelerations and cable forces of both vehicles (module doc), in place.
 
     acc (2, 3) a_i [m/s^2]; Fb (2, 3) T_i R_i e3 [N]; F (2, 3) cable force [N]; hook (2, 3) [m].
     The rotor lag: period mean of a first-order lag with the command held (ZOH) over dt.
+    F_i has the vehicle's still-air aerodynamic force (:func:`vehicle_aero`) taken out.
     """
+    aero = np.empty(3)
     tau, m = prm[P_TAU], prm[P_M]
     for i in range(2):
         T = T1 if i == 0 else T2
@@ -236,30 +288,33 @@ def _thrust_and_forces(st, prm, first, dt, T1, T2, R1, R2, f1, f2, r1, r2, acc, 
         R = R1 if i == 0 else R2
         f = f1 if i == 0 else f2
         r = r1 if i == 0 else r2
+        vehicle_aero(R, v1 if i == 0 else v2, Tm, prm, aero)
         for k in range(3):
             rf = R[k, 0] * f[0] + R[k, 1] * f[1] + R[k, 2] * f[2]
             acc[i, k] = rf + (prm[P_G] if k == 2 else 0.0)  # Eq. (2)
             Fb[i, k] = Tm * R[k, 2]
-            F[i, k] = m * rf + st[S_K + i] * Fb[i, k]
+            F[i, k] = m * rf + st[S_K + i] * Fb[i, k] - aero[k]
             hook[i, k] = r[k] + prm[P_HOOK] * R[k, 2]
         st[S_TEN + i] = math.sqrt(F[i, 0] ** 2 + F[i, 1] ** 2 + F[i, 2] ** 2)
 
 
 @njit(cache=True)
-def _predict(st, prm, dt, gam, g_d, acc):
-    """Propagate x and P over dt: midpoint rule on the payload equation, Phi to second order."""
+def _predict(st, prm, dt, gam, g_d, v_m, acc):
+    """Propagate x and P over dt: midpoint rule on the payload equation, Phi to second order.
+
+    gam, g_d (3,) separation [m] and its rate [m/s]; v_m (3,) midpoint velocity [m/s];
+    acc (2, 3) the vehicles' accelerations a_i [m/s^2] (module doc)."""
     a_m = 0.5 * (acc[0] + acc[1])
     g_dd = acc[0] - acc[1]
     z, zd, b = st[S_X], st[S_X + 1], st[S_X + 2]
-    zdd0, dfdz = swing_accel(gam, g_d, g_dd, a_m, z, zd, b, prm)
-    zdd1, _ = swing_accel(gam, g_d, g_dd, a_m, z + 0.5 * dt * zd, zd + 0.5 * dt * zdd0, b, prm)
+    zdd0, dfdz, dfdzd = swing_accel(gam, g_d, g_dd, a_m, v_m, z, zd, b, prm)
+    zdd1, _, _ = swing_accel(gam, g_d, g_dd, a_m, v_m, z + 0.5 * dt * zd, zd + 0.5 * dt * zdd0, b, prm)
     st[S_X] = z + dt * (zd + 0.5 * dt * zdd0)
     st[S_X + 1] = zd + dt * zdd1
-    l2 = prm[P_L] ** 2 - 0.25 * (gam[0] ** 2 + gam[1] ** 2 + gam[2] ** 2)
     Ad = np.zeros((3, 3))
     Ad[0, 1] = dt
     Ad[1, 0] = dfdz * dt
-    Ad[1, 1] = -prm[P_D] / (prm[P_ML] * l2) * dt
+    Ad[1, 1] = dfdzd * dt
     Ad[1, 2] = dt
     Phi = _mm(Ad, Ad)
     for i in range(3):
@@ -352,7 +407,7 @@ def swing_step(st, prm, t, r1, v1, q1, f1, T1, r2, v2, q2, f2, T2, out):
     st[S_T] = t
     R1, R2 = _dcm(q1), _dcm(q2)
     acc, Fb, F, hook = np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3)), np.empty((2, 3))
-    _thrust_and_forces(st, prm, first, dt, T1, T2, R1, R2, f1, f2, r1, r2, acc, Fb, F, hook)
+    _thrust_and_forces(st, prm, first, dt, T1, T2, R1, R2, f1, f2, r1, r2, v1, v2, acc, Fb, F, hook)
     # --- measurement: payload from the taut cable(s), zeta by the inverse of Eq. (8)
     n_t = 0
     used_bits = 0
@@ -382,7 +437,7 @@ def swing_step(st, prm, t, r1, v1, q1, f1, T1, r2, v2, q2, f2, T2, out):
             _init_filter(st, zm, var, prm)
             used = True
     else:
-        _predict(st, prm, dt, gam, v1 - v2, acc)
+        _predict(st, prm, dt, gam, v1 - v2, 0.5 * (v1 + v2), acc)
         if n_t > 0:
             used = _update(st, prm, dt, zm, var)
         if used and n_t == 2 and prm[P_KTAU] > 0.0:
@@ -453,7 +508,8 @@ class SwingEstimator:
     def update(self, t, r1, v1, q1, f1_body, T1, r2, v2, q2, f2_body, T2):
         """One formation period; returns (zeta [rad], zeta_dot [rad/s], r_l_hat (3,) [m], valid).
 
-        t [s] (dt from successive calls); r_i (3,) NED [m]; v_i (3,) NED [m/s]; q_i (4,)
+        t [s] (dt from successive calls); r_i (3,) NED [m]; v_i (3,) NED [m/s] (separation rate
+        and the still-air drag models); q_i (4,)
         [w, x, y, z] body->NED; f_i_body (3,) FRD [m/s^2] bias-corrected specific force,
         mean of the period's IMU samples; T_i [N] commanded collective thrust k_T sum
         Omega_cmd^2 held over the period (the estimator applies the rotor lag ROT_TAU).

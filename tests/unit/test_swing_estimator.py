@@ -2,8 +2,11 @@
 
 Truth comes from (a) the paper's point-mass model, Eqs. (8)-(21) (``pointmass_model.rk4_step``,
 RK4 at 500 Hz) with the vehicles forced by Eq. (22) trim + Eq. (27) feedback on the true state
-+ force pulses, through a thrust lag (ROT_TAU) and an attitude lag; and (b) a held pendulum
-(vehicles fixed, zeta_ddot = -(g / l) sin zeta, cable tension from the payload equation).
++ force pulses, through a thrust lag (ROT_TAU) and an attitude lag, plus each vehicle's
+aerodynamic force in still air (rotor H force and frame drag, written here from the nominal
+coefficients); and (b) a held pendulum (vehicles fixed, zeta_ddot = -(g / l) sin zeta minus the
+payload's quadratic drag, cable tension from the payload equation). The full plant (blade-element
+rotors, wind, gust, turbulence, elastic cables) is in test_swing_estimator_plant.py.
 Sensors follow Section 4.1: accelerometer 0.015 m/s^2 per 500 Hz sample, averaged over the five
 samples of each 10 ms period, the paper's biases minus a 30 % wrong estimate; position /
 velocity white noise 0.074 / 0.034 m and 0.009 / 0.005 m/s; attitude 0.018 deg per axis.
@@ -34,6 +37,21 @@ DT, SUB = 0.01, 5  # formation period, IMU samples per period (500 Hz)
 THRUST_SCALE = 1.03  # the thrust the estimator gets is 3 % high
 EST_PARAMS = {"SWG_HOOK_DZ": 0.0}  # the point-mass truth hangs the cable at the CG (Section 2.2)
 D_NOM = 16.8  # N m s, swing drag d (autopilot/nominal.py LOAD_DRAG_D)
+RHO = 1.225  # kg/m^3, ISA sea level (autopilot/nominal.py AIR_DENSITY)
+K_PAYLOAD = 0.5 * RHO * 0.5 * 0.785  # N s^2/m^2: 1/2 rho C_d A of the payload (Table B.1, SPEC-NOTES §7)
+C_H, K_T, N_ROT = 2.566e-3, 3.4041e-3, 8  # rotor H coefficient, thrust coefficient (autopilot/nominal.py)
+DRAG_AREA = np.array([0.22, 0.22, 1.03])  # m^2, frame drag areas (Table B.1)
+
+
+def _vehicle_aero(R, v, thrust):
+    """Aerodynamic force (3,) NED [N] on a vehicle in still air: each of the N_ROT rotors at
+    Omega = sqrt(T / (N_ROT k_T)) adds the in-plane H force -c_H Omega V_xy, the frame the
+    flat-plate drag -1/2 rho A_k |V_k| V_k per body axis (V = R^T v, body)."""
+    vb = R.T @ v
+    omega = math.sqrt(max(thrust, 0.0) / (N_ROT * K_T))
+    fb = -0.5 * RHO * DRAG_AREA * np.abs(vb) * vb
+    fb[:2] -= N_ROT * C_H * omega * vb[:2]
+    return R @ fb
 
 
 def _quat_from_dcm(R):
@@ -128,6 +146,8 @@ def _run_formation(t_end, pulses, seed=1, noise=True, params=EST_PARAMS, thrust_
                 d = d_act[i] + (u_cmd[i] / np.linalg.norm(u_cmd[i]) - d_act[i]) * (1.0 - math.exp(-DT / SUB / TAU_ATT))
                 d_act[i] = d / np.linalg.norm(d)
             tau = np.concatenate([T_act[0] * d_act[0], T_act[1] * d_act[1], [0.0]])
+            for i in range(2):  # the vehicles' own drag: the accelerometers see it, the cables do not
+                tau[3 * i:3 * i + 3] += _vehicle_aero(_attitude(d_act[i], YAW[i]), mu[3 * i:3 * i + 3], T_act[i])
             lam, mu = pm.rk4_step(lam, mu, tau, p, DT / SUB)
             acc = pm.forward_dynamics(lam, mu, tau, p)
             for i in range(2):
@@ -215,7 +235,8 @@ def _attitudes(u, yaw):
 
 def _run_pendulum(t_end, zeta0, seed=7, params=EST_PARAMS, thrust_scale=THRUST_SCALE, noise=True,
                   corrupt=None):
-    """Held pendulum: vehicles fixed at SLOT, zeta_ddot = -(g / l) sin zeta - d zeta_dot / (m_l l^2).
+    """Held pendulum: vehicles fixed at SLOT, zeta_ddot = -(g / l) sin zeta - (k l / m_l) |zeta_dot| zeta_dot,
+    k = 1/2 rho C_d A the payload's quadratic drag (payload speed l |zeta_dot|, SPEC-NOTES §7).
 
     The cable tension follows from the payload equation along l_hat (equal by symmetry):
     T = (L / (2 l)) m_l (g cos zeta + l zeta_dot^2); each vehicle's thrust cancels gravity and
@@ -227,8 +248,8 @@ def _run_pendulum(t_end, zeta0, seed=7, params=EST_PARAMS, thrust_scale=THRUST_S
     h, ns = DT / SUB, n * SUB + 1
     z, zd = np.empty(ns), np.empty(ns)  # truth at 500 Hz, RK4
     a, b = zeta0, 0.0
-    c = D_NOM / (ML * l * l)
-    f = lambda x, v: -(G / l) * math.sin(x) - c * v
+    c = K_PAYLOAD * l / ML
+    f = lambda x, v: -(G / l) * math.sin(x) - c * abs(v) * v
     for j in range(ns):
         z[j], zd[j] = a, b
         k1x, k1v = b, f(a, b)
