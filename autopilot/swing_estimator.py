@@ -55,8 +55,9 @@ from autopilot.params import ParamSpec, table
 from autopilot.pointmass_model import offset_jet, payload_position, swing_angle
 
 PARAMS = table(
-    ParamSpec("SWG_ACC_NSE", 0.015 / math.sqrt(5.0), "m/s^2", 1e-6, 1.0,
-              "accelerometer noise 1-sigma of the 10 ms average of 5 samples (Section 4.1: 0.015 / sqrt 5)"),
+    ParamSpec("SWG_ACC_NSE", 0.015, "m/s^2", 1e-6, 1.0,
+              "accelerometer noise 1-sigma of the 10 ms average of 5 samples: the paper's 100 Hz figure "
+              "(Section 4.1; the simulated 500 Hz samples carry 0.015 x sqrt 5 each)"),
     ParamSpec("SWG_ATT_NSE", 5.0e-4, "rad", 1e-7, 0.1,
               "attitude error 1-sigma per axis of the EKF estimate (Section 4.1 sensor: 3.1e-4 rad, with margin)"),
     ParamSpec("SWG_POS_NSE", 0.05, "m", 0.0, 10.0,

@@ -7,8 +7,8 @@ aerodynamic force in still air (rotor H force and frame drag, written here from 
 coefficients); and (b) a held pendulum (vehicles fixed, zeta_ddot = -(g / l) sin zeta minus the
 payload's quadratic drag, cable tension from the payload equation). The full plant (blade-element
 rotors, wind, gust, turbulence, elastic cables) is in test_swing_estimator_plant.py.
-Sensors follow Section 4.1: accelerometer 0.015 m/s^2 per 500 Hz sample, averaged over the five
-samples of each 10 ms period, the paper's biases minus a 30 % wrong estimate; position /
+Sensors follow Section 4.1: accelerometer 0.015 x sqrt 5 m/s^2 per 500 Hz sample (the paper's 0.015 for
+the mean of the five samples of each 10 ms period, as simulator/truth.py reads it), the paper's biases minus a 30 % wrong estimate; position /
 velocity white noise 0.074 / 0.034 m and 0.009 / 0.005 m/s; attitude 0.018 deg per axis.
 The estimator sees the commanded thrust with a +3 % scale error.
 """
@@ -30,7 +30,7 @@ SLOT = (np.array([0.0, 5.0, -20.0]), np.array([0.0, -5.0, -20.0]))  # test case 
 YAW = (0.3, -0.2)  # rad, arbitrary headings: the estimator must not depend on them
 BIAS = (np.array([0.015, -0.01, 0.002]), np.array([-0.004, 0.007, -0.02]))  # m/s^2, Section 4.1
 BIAS_EST_FRACTION = 0.7  # the EKF's bias estimate is 30 % wrong
-SIG_ACC, SIG_ATT = 0.015, math.radians(0.018)  # Section 4.1
+SIG_ACC, SIG_ATT = 0.015 * math.sqrt(5.0), math.radians(0.018)  # Section 4.1: 0.015 per 10 ms mean of 5 samples
 SIG_P, SIG_V = np.array([0.074, 0.074, 0.034]), np.array([0.009, 0.009, 0.005])  # Section 4.1
 TAU_ROT, TAU_ATT = 0.05, 0.1  # s: rotor lag (Section 4.1) and the plant's attitude response
 DT, SUB = 0.01, 5  # formation period, IMU samples per period (500 Hz)
@@ -374,12 +374,13 @@ def test_static_geometry_with_hook_offset_is_exact():
     r1, r2, rl = cfg[0], cfg[1], cfg[8]
     zeta_true = pm.swing_angle(r1, r2, rl)  # Fig. 2 definition, CG midpoint
     est = SwingEstimator()  # default: hook modelled
-    z, zd, rl_hat, ok = _feed_static(est, cfg, 200)
+    z, zd, rl_hat, ok = _feed_static(est, cfg, 400)
     # noise-free static data: the cable directions are exact, so the measured zeta is exact to
     # rounding and the thrust scale stays 1 (the in-plane constraint holds with the hook
     # geometry). The filter output converges on it while b learns the steady push holding the
     # payload at 11 deg (b = g sin(zeta) / l = 0.14 rad/s^2, 7 sigma of its prior): within 1e-4
-    # rad after 2 s (measured 1.5e-5 rad).
+    # rad after 4 s (with SWG_ACC_NSE at the paper's 0.015 m/s^2 the filter trusts the
+    # accelerometers less than with 0.015 / sqrt 5, and zeta_dot takes ~3 s to settle).
     assert est.measured_zeta == pytest.approx(zeta_true, abs=1e-9)
     assert z == pytest.approx(zeta_true, abs=1e-4)
     assert zd == pytest.approx(0.0, abs=1e-4)
