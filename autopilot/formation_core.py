@@ -128,7 +128,7 @@ def _l1_part(blk, lay, k_st, k_mat, k_n, k_m, k_ns, x, started):
     """l1_step_packed on the channel whose block offsets and sizes are lay[k_*]."""
     n, m, ns = lay[k_n], lay[k_m], lay[k_ns]
     o_st, o_mat = lay[k_st], lay[k_mat]
-    size_mat = 4 * n * n + n * m + ns * ns + ns * n + m * ns + m * n
+    size_mat = 3 * n * n + n * m + ns * ns + ns * n + m * ns  # l1_adaptive.packed_sizes
     l1_step_packed(x, started, blk[o_st:o_st + 2 * n + ns + m], blk[o_mat:o_mat + size_mat], n, m, ns)
     return blk[o_st + 2 * n + ns:o_st + 2 * n + ns + m]  # u
 

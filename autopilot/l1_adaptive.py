@@ -8,12 +8,12 @@ u = [u_y1, u_y2, u_z1, u_z2], y = [r_y1, r_y2, r_z1, r_z2].
 
 Per sample k (period T_s, SPEC-NOTES §8), with x_tilde = x_hat - x:
   sigma_hat(k) = -B^-1 Phi(T_s)^-1 e^{A_m T_s} x_tilde(k)              Eqs. (36)-(39)
-  u(k) = output of u(s) = -K D(s) (omega_0 u + sigma_hat_1 + eta_hat_2m)   Eqs. (41)-(42)
+  u(k) = output of u(s) = -K D(s) (omega_0 u + sigma_hat_1 + R(s) eta_hat_2m)   Eqs. (41)-(42)
   x_hat(k+1) = e^{A_m T_s} x_hat + Phi (B_m omega_0 u(k) + B sigma_hat(k))   Eq. (35), ZOH
 with B = [B_m B_um], Phi(T_s) = int_0^T_s e^{A_m t} dt = A_m^-1 (e^{A_m T_s} - I) (Eq. 38,
 identity n x n, SPEC-NOTES §8) and eta_hat_2m = H_m^-1 H_um sigma_hat_2 (Hovakimyan & Cao,
 L1 Adaptive Control Theory, SIAM 2010, Sec. 3.3), H_m = C_m (sI - A_m)^-1 B_m,
-H_um = C_m (sI - A_m)^-1 B_um.
+H_um = C_m (sI - A_m)^-1 B_um, R(s) = omega_r / (s + omega_r) (below).
 
 Realising D H_m^-1 H_um (proper although H_m^-1 H_um is not): with C_m B_m = 0 and
 N = C_m A_m B_m T invertible (uniform relative degree 2; T = diag(tau)),
@@ -22,9 +22,21 @@ and w = G_2^-1 H_um sigma_2 = D H_m^-1 H_um sigma_2 is realised by the inverse s
 in the coordinates delta = x_inverse - x_um, which stay in ker C_m = span(Z):
   xi' = Z^T Pi A_m Z xi - Z^T Pi B_um sigma_2,  w = N^-1 (C_m B_um sigma_2 - C_m A_m Z xi),
   Pi = I - B_2 N^-1 C_m.
-Its poles are the zeros of H_m (minimum phase required) and -1/tau_i. The control law
-(filter state x_D, u = -K (x_D + w)) and this realisation form one LTI system driven by
-the piecewise-constant sigma_hat, discretised exactly at T_s.
+Its poles are the zeros of H_m (minimum phase required) and -1/tau_i.
+
+Strictly proper (issue 10): H_m has relative degree 2 and H_um relative degree 1 (the position
+rows of B_um, C_m B_um != 0), so D H_m^-1 H_um is biproper: w has the feed-through
+N^-1 C_m B_um sigma_2, and sigma_hat(k) is, up to e^{A_m T_s}, the one-step prediction residual,
+an impulse of ~|dx| / T_s when an estimate jumps. Fed through, a 1 cm jump of a position
+estimate moved u by 147 N in the same sample and every 10 Hz GNSS correction stepped the
+vertical command. The law therefore applies the roll-off R(s) = omega_r / (s + omega_r) to w
+(L1_UM_ROLLOFF, 5 rad/s: 5x the fastest closed-loop pole, 8x the L1 filters' bandwidth
+(1 + K) / tau; |R| > 0.99 and its lag < 8 deg below 0.7 rad/s, where the L1 loop acts):
+u = -K (x_D + R w), x_D = D (u + sigma_1).
+The matched loop is the paper's; R D H_m^-1 H_um has relative degree 1 and the same DC gain.
+The control law (filter state x_D, xi, z = R w; u = -K (x_D + z)) is one LTI system driven by
+the piecewise-constant sigma_hat, discretised exactly at T_s, with no direct term: u(k) depends
+on sigma_hat(0..k-1) only, as Theorem 1's strictly proper D(s) and C(s) assume.
 
 For the forward-swing channel the zeros of H_m are the held pendulum,
 s = -d / (2 m_l l^2) +- j sqrt(g / l): with the linearised payload drag d they are stable but
@@ -34,10 +46,21 @@ offered as documented alternatives; the default follows the book.
 
 Preconditions checked at construction (ValueError naming the figure): A_m Hurwitz,
 B_m^T B_um = 0 and [B_m B_um] nonsingular, (A_m, B_m) controllable, (A_m, C_m) observable,
-||C(0)|| < 1, H_m minimum phase ("dynamic"), and ||e^{A_m T_s}|| < 1 measured in the Lyapunov
-norm |x|_P of Theorem 1 (A_m^T P + P A_m = -I), the norm in which Appendix A's contraction is
-argued. The plain spectral norm exceeds 1 with the paper's gains (1.0436 forward-swing, 1.0037
-lateral-vertical: A_m is non-normal in mixed units); it is reported in ``figures`` too.
+H_m minimum phase ("dynamic"), and ||e^{A_m T_s}||_P < 1 in the Lyapunov norm
+|x|_P = sqrt(x^T P x) of Theorem 1's V (A_m^T P + P A_m = -I).
+
+Theorem 1 as printed asks ||e^{A_m T_s}|| <= 1 - alpha in the spectral norm. With the paper's
+gains that hypothesis FAILS: ||e^{A_m T_s}||_2 = 1.0436 (forward-swing), 1.0037
+(lateral-vertical). A_m is non-normal (A_m^T A_m != A_m A_m^T: velocity integrates into
+position with gain 1, position returns to velocity with K_delta = 0.25 1/s^2, the swing couples
+in mixed m, m/s, rad units): its logarithmic norm mu_2 = lambda_max((A_m + A_m^T) / 2) is
+positive although every eigenvalue has Re < 0, so ||e^{A_m t}||_2 = 1 + mu_2 t + O(t^2) > 1
+for a short step t = T_s; a smaller T_s does not help.
+The contraction of Appendix A is argued on V = x_tilde^T P x_tilde, so the norm the proof needs
+is ||.||_P, in which e^{A_m T_s} contracts (alpha_P = 1 - ||e^{A_m T_s}||_P > 0); that is the
+figure checked, and both are in ``figures`` (expm_norm_2, alpha_2 < 0, expm_norm_P, alpha_P).
+The small-gain DC condition ||C(0)|| = K / (1 + K) < 1 (omega_0 = I, D(0) = I) holds for every
+K > 0: it is reported (figures["C0"]), not checked.
 """
 from __future__ import annotations
 
@@ -53,16 +76,17 @@ MIN_PHASE_MARGIN = 1e-7  # 1/s: zeros of H_m must satisfy Re < -margin (a zero o
 
 
 @njit(cache=True)
-def l1_step(x, xhat, s, sig, u, Gad, Ad, PhiBm, PhiB, Phic, Gamc, Cc, Dc):
+def l1_step(x, xhat, s, sig, u, Gad, Ad, PhiBm, PhiB, Phic, Gamc, Cc):
     """One L1 sample. x (n,) error state; updates xhat (n,), s (filter), sig (n,), u (m,) in place.
 
     Gad (n, n) = -B^-1 Phi^-1 e^{A_m T_s}; Ad (n, n) = e^{A_m T_s}; PhiBm (n, m) = Phi B_m omega_0;
-    PhiB (n, n) = Phi B; Phic, Gamc, Cc, Dc: discrete control law s' = Phic s + Gamc sig,
-    u = Cc s + Dc sig.
+    PhiB (n, n) = Phi B; Phic, Gamc, Cc: discrete control law s' = Phic s + Gamc sig, u = Cc s.
+    The law is strictly proper (no sig -> u feed-through): u(k) reads the filter state built from
+    sigma_hat up to sample k - 1, so a jump of x at sample k moves u(k) by exactly 0.
     """
     xt = xhat - x  # x_tilde, Eq. (39)
     sig[:] = Gad @ xt  # Eqs. (36)-(37)
-    u[:] = Cc @ s + Dc @ sig  # Eqs. (41)-(42), r_g = 0 (SPEC-NOTES §8)
+    u[:] = Cc @ s  # Eqs. (41)-(42), r_g = 0 (SPEC-NOTES §8); strictly proper D(s)
     s[:] = Phic @ s + Gamc @ sig
     xhat[:] = Ad @ xhat + PhiBm @ u + PhiB @ sig  # Eq. (35), exact over T_s (ZOH)
 
@@ -73,10 +97,16 @@ def _block(mats, o, rows, cols):
     return mats[o:o + rows * cols].reshape((rows, cols)), o + rows * cols
 
 
+def packed_sizes(n: int, m: int, ns: int) -> tuple[int, int]:
+    """(state block, matrix block) sizes of :func:`l1_step_packed` for n states, m inputs and
+    ns control-law states: 2 n + ns + m and the seven matrices of :func:`l1_step`."""
+    return 2 * n + ns + m, 3 * n * n + n * m + ns * ns + ns * n + m * ns
+
+
 @njit(cache=True)
 def l1_step_packed(x, started, state, mats, n, m, ns):
     """``L1Channel.step`` on the packed blocks: state (2 n + ns + m,) = [x_hat, s, sigma, u],
-    mats = the eight matrices of :func:`l1_step` in its argument order, flattened (C order);
+    mats = the seven matrices of :func:`l1_step` in its argument order, flattened (C order);
     n states, m inputs, ns control-law states. started False: x_hat(0) = x first (Eq. 35)."""
     xhat = state[0:n]
     if not started:
@@ -88,9 +118,8 @@ def l1_step_packed(x, started, state, mats, n, m, ns):
     Phic, o = _block(mats, o, ns, ns)
     Gamc, o = _block(mats, o, ns, n)
     Cc, o = _block(mats, o, m, ns)
-    Dc, o = _block(mats, o, m, n)
     l1_step(x, xhat, state[n:n + ns], state[n + ns:2 * n + ns], state[2 * n + ns:2 * n + ns + m],
-            Gad, Ad, PhiBm, PhiB, Phic, Gamc, Cc, Dc)
+            Gad, Ad, PhiBm, PhiB, Phic, Gamc, Cc)
 
 
 def _integral_expm(A: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -125,9 +154,12 @@ def unmatched_basis(B_m: np.ndarray) -> np.ndarray:
 class L1Channel:
     """The L1 layer of one decoupled channel (forward-swing or lateral-vertical)."""
 
-    def __init__(self, name: str, A_m, B_m, outputs, k, tau, Ts: float, unmatched: str = "dynamic"):
+    def __init__(self, name: str, A_m, B_m, outputs, k, tau, Ts: float, unmatched: str = "dynamic",
+                 rolloff: float | None = None):
         """A_m (n, n) Hurwitz; B_m (n, m) [per N]; outputs: m state indices of y = C_m x;
-        k (m,) L1 gains K = diag(k) [-]; tau (m,) filter time constants of D(s) [s]; Ts [s].
+        k (m,) L1 gains K = diag(k) [-]; tau (m,) filter time constants of D(s) [s]; Ts [s];
+        rolloff: omega_r [rad/s] of the unmatched path's roll-off R(s) = omega_r / (s + omega_r)
+        (module doc, "Strictly proper"); None: L1_UM_ROLLOFF's default (``autopilot/nominal.py``).
 
         unmatched: "dynamic" eta_2m = H_m^-1(s) H_um(s) sigma_2 (Hovakimyan & Cao Sec. 3.3, the
         default); "static" its DC gain H_m(0)^-1 H_um(0) (no lightly damped poles, same steady
@@ -146,6 +178,11 @@ class L1Channel:
                              f"{m} positive numbers")
         if not Ts > 0:
             raise ValueError(f"L1 {name}: T_s = {Ts} s must be > 0")
+        if rolloff is None:
+            from autopilot.nominal import PARAMS
+            rolloff = PARAMS["L1_UM_ROLLOFF"].default
+        if not rolloff > 0:
+            raise ValueError(f"L1 {name}: unmatched roll-off omega_r = {rolloff} rad/s must be > 0")
         C = np.zeros((m, n))
         C[np.arange(m), np.asarray(outputs)] = 1.0
         self.C_m = C
@@ -171,7 +208,11 @@ class L1Channel:
         if not norm_P < 1.0:
             raise ValueError(f"L1 {name}: ||e^(A_m T_s)||_P = {norm_P:.8f} >= 1 (P: A_m^T P + P A_m = -I); "
                              f"reduce T_s = {self.Ts} s")
+        # Theorem 1 as printed asks ||e^(A_m T_s)|| <= 1 - alpha in the spectral norm; recorded, not
+        # enforced: with the paper's gains it fails (module doc), the P norm above is what is used.
         self.figures.update(expm_norm_P=norm_P, expm_norm_2=norm_2, alpha_P=1.0 - norm_P,
+                            alpha_2=1.0 - norm_2, spectral_norm_hypothesis_holds=bool(norm_2 < 1.0),
+                            log_norm_2=float(np.max(np.linalg.eigvalsh(0.5 * (A + A.T)))),
                             cond_B=float(cond), bm_bum_orth=float(orth),
                             eig_A_m=eig, ctrb_rank=int(np.linalg.matrix_rank(
                                 np.hstack([np.linalg.matrix_power(A, i) @ Bm for i in range(n)]))),
@@ -180,10 +221,9 @@ class L1Channel:
         if self.figures["ctrb_rank"] < n or self.figures["obsv_rank"] < n:
             raise ValueError(f"L1 {name}: (A_m, B_m) must be controllable and (A_m, C_m) observable; "
                              f"ranks {self.figures['ctrb_rank']}, {self.figures['obsv_rank']} of {n}")
-        dc = k / (1.0 + k)  # C(0) = K D(0) (I + K D(0))^-1 with omega_0 = I (Eq. 40)
-        self.figures["C0"] = dc
-        if not np.max(dc) < 1.0:
-            raise ValueError(f"L1 {name}: ||C(0)|| = {np.max(dc)} must be < 1 (Theorem 1)")
+        # C(0) = K D(0) (I + K D(0))^-1 = K / (1 + K) with omega_0 = I, D(0) = I (Eq. 40): a figure,
+        # not a check (it is < 1 for every K > 0, the only gains accepted above)
+        self.figures["C0"] = k / (1.0 + k)
 
         # --- unmatched compensation D H_m^-1 H_um, realised in state space (module doc) ---
         T = np.diag(tau)
@@ -213,29 +253,43 @@ class L1Channel:
             Bxi = np.zeros_like(Bxi)
             Cw = np.zeros_like(Cw)
             Dw = np.zeros_like(Dw)
+        # control law, states [x_D (m), xi (nx), z (m)]: x_D = D (omega_0 u + sigma_1) (plus
+        # D F0 sigma_2 when "static"), xi the realisation of w = D H_m^-1 H_um sigma_2, z = R w the
+        # roll-off R(s) = omega_r / (s + omega_r) of w, u = -K (x_D + z). D H_m^-1 H_um is biproper
+        # (w = Cw xi + Dw sigma_2, Dw != 0); R makes the unmatched path strictly proper, so u has
+        # no feed-through from sigma_hat (module doc, "Strictly proper").
         nx = Z.shape[1]
+        wr = float(rolloff)
         Ti = np.diag(1.0 / tau)
         Kd = np.diag(k)  # omega_0 = I (Section 4.3)
-        Ac = np.zeros((m + nx, m + nx))
+        ns = 2 * m + nx
+        iz = slice(m + nx, ns)
+        Ac = np.zeros((ns, ns))
         Ac[:m, :m] = -Ti @ (np.eye(m) + Kd)
-        Ac[:m, m:] = -Ti @ Kd @ Cw
-        Ac[m:, m:] = Axi
-        Bc = np.zeros((m + nx, n))
+        Ac[:m, iz] = -Ti @ Kd
+        Ac[m:m + nx, m:m + nx] = Axi
+        Ac[iz, m:m + nx] = wr * Cw
+        Ac[iz, iz] = -wr * np.eye(m)
+        Bc = np.zeros((ns, n))
         Bc[:m, :m] = Ti
-        Bc[:m, m:] = -Ti @ Kd @ Dw + (Ti @ F0 if unmatched == "static" else 0.0)
-        Bc[m:, m:] = Bxi
-        Cc = np.hstack([-Kd, -Kd @ Cw])
-        Dc = np.hstack([np.zeros((m, m)), -Kd @ Dw])
+        if unmatched == "static":
+            Bc[:m, m:] = Ti @ F0
+        Bc[m:m + nx, m:] = Bxi
+        Bc[iz, m:] = wr * Dw
+        Cc = np.hstack([-Kd, np.zeros((m, nx)), -Kd])
+        Dc = np.zeros((m, n))  # strictly proper: no sigma_hat -> u feed-through
         Phic, Intc = _integral_expm(Ac, self.Ts)
+        self.figures["unmatched_rolloff_radps"] = wr
+        self.figures["feedthrough_Dw_norm"] = float(np.linalg.norm(Kd @ Dw, 2))  # |K D H_m^-1 H_um|(inf)
+        self.figures["feedthrough_norm"] = float(np.linalg.norm(Dc, 2))
         self.figures["eig_control_law"] = np.linalg.eigvals(Ac)
         # continuous realisation, kept for tests and reports
         self.A_m, self.B_m, self.B_um, self.B = A, Bm, Bum, B
-        self.law_c = (Ac, Bc, Cc, Dc)
+        self.law_c = (Ac, Bc, Cc, Dc)  # Dc = 0, kept so the realisation reads as (A, B, C, D)
         self.unmatched = (Axi, Bxi, Cw, Dw)
         # the discrete matrices of l1_step, packed in one block in its argument order (every
         # size even, so each view keeps the block's 16-byte alignment), _mats their views
-        mats = (-np.linalg.solve(B, np.linalg.solve(Phi, Ad)), Ad, Phi @ Bm, Phi @ B, Phic, Intc @ Bc, Cc, Dc)
-        ns = m + nx
+        mats = (-np.linalg.solve(B, np.linalg.solve(Phi, Ad)), Ad, Phi @ Bm, Phi @ B, Phic, Intc @ Bc, Cc)
         self._dims = (n, m, ns)
         self._shapes = tuple(a.shape for a in mats)
         self._mblk = np.concatenate([a.ravel() for a in mats])
@@ -305,10 +359,10 @@ def build_channels(A_m_fs, B_fs, A_m_lv, B_lv, values: dict | None = None,
             v[key] = PARAMS[key].check(x)
     Ts = 1.0 / v["FORM_RATE_HZ"]  # SPEC-NOTES §8
     fs = L1Channel("forward-swing", A_m_fs, B_fs, [0, 2], [v["L1_FS_K"]] * 2, [v["L1_FS_TAU"]] * 2, Ts,
-                   unmatched)
+                   unmatched, v["L1_UM_ROLLOFF"])
     lv = L1Channel("lateral-vertical", A_m_lv, B_lv, [0, 2, 4, 6],
                    [v["L1_LV_K_LAT"]] * 2 + [v["L1_LV_K_VERT"]] * 2,
-                   [v["L1_LV_TAU_LAT"]] * 2 + [v["L1_LV_TAU_VERT"]] * 2, Ts, unmatched)
+                   [v["L1_LV_TAU_LAT"]] * 2 + [v["L1_LV_TAU_VERT"]] * 2, Ts, unmatched, v["L1_UM_ROLLOFF"])
     return fs, lv
 
 

@@ -198,8 +198,11 @@ def model_report(values: dict | None = None) -> dict:
 
     values: optional name -> value overrides of ``autopilot/nominal.py`` parameters.
     Contains the trim (Eq. 22), the blocks A_fs, B_fs, A_lv, B_lv (Eq. 26), open- and
-    closed-loop eigenvalues (Eqs. 25, 31), the L1 precondition figures per channel
-    (||e^{A_m T_s}|| in the spectral and in the Lyapunov P norm) and every constant used.
+    closed-loop eigenvalues (Eqs. 25, 31), the L1 precondition figures per channel and every
+    constant used. Per channel: Theorem 1's hypothesis ||e^{A_m T_s}||_2 <= 1 - alpha as printed
+    (it fails with the paper's gains, with the reason), the Lyapunov-norm version the code checks
+    instead (||.||_P, margin alpha_P), the DC gain C(0) as a figure, the strictly proper output
+    (roll-off, feed-through 0) and the poles of the unmatched filter and the control law.
     """
     from autopilot import formation as fm  # local: formation imports this module
     from autopilot import l1_adaptive as l1
@@ -218,17 +221,40 @@ def model_report(values: dict | None = None) -> dict:
 
     def channel(ch):
         f = ch.figures
-        return {"expm_norm_2": f["expm_norm_2"], "expm_norm_P": f["expm_norm_P"],
-                "norm_P_definition": "||R e^(A_m T_s) R^-1||_2, R^T R = P, A_m^T P + P A_m = -I",
-                "cond_B": f["cond_B"], "C0": [float(c) for c in f["C0"]],
-                "unmatched_filter_poles": _cplx(f["eig_unmatched_filter"]),
-                "B_um": ch.B_um.tolist()}
+        return {
+            # Theorem 1 as printed: ||e^(A_m T_s)||_2 <= 1 - alpha, 0 < alpha < 1 (spectral norm)
+            "theorem1_spectral_norm_hypothesis": {
+                "statement": "||e^(A_m T_s)||_2 <= 1 - alpha, 0 < alpha < 1",
+                "expm_norm_2": f["expm_norm_2"], "alpha_2": f["alpha_2"],
+                "holds": f["spectral_norm_hypothesis_holds"],
+                "log_norm_2_per_s": f["log_norm_2"],
+                "why": ("A_m is non-normal: its logarithmic norm mu_2 = lambda_max((A_m + A_m^T)/2) > 0 although "
+                        "it is Hurwitz, so ||e^(A_m t)||_2 = 1 + mu_2 t + O(t^2) > 1 for short t = T_s "
+                        "(a smaller T_s does not help)"
+                        if not f["spectral_norm_hypothesis_holds"] else "holds")},
+            # what the implementation checks instead: the norm of Theorem 1's own V = x^T P x
+            "lyapunov_norm_used": {
+                "statement": "||e^(A_m T_s)||_P <= 1 - alpha_P, checked at construction",
+                "definition": "||R e^(A_m T_s) R^-1||_2, R^T R = P, A_m^T P + P A_m = -I",
+                "expm_norm_P": f["expm_norm_P"], "alpha_P": f["alpha_P"], "holds": f["expm_norm_P"] < 1.0},
+            "expm_norm_2": f["expm_norm_2"], "expm_norm_P": f["expm_norm_P"], "alpha_P": f["alpha_P"],
+            "cond_B": f["cond_B"],
+            # a figure, not a precondition: K / (1 + K) < 1 for every K > 0
+            "dc_gain_C0": [float(c) for c in f["C0"]],
+            "dc_gain_C0_note": "C(0) = K / (1 + K) (omega_0 = I, D(0) = I): < 1 for every K > 0, not a check",
+            "unmatched_rolloff_radps": f["unmatched_rolloff_radps"],
+            "output_feedthrough_norm": f["feedthrough_norm"],
+            "unmatched_feedthrough_without_rolloff": f["feedthrough_Dw_norm"],
+            "unmatched_filter_poles": _cplx(f["eig_unmatched_filter"]),
+            "control_law_poles": _cplx(f["eig_control_law"]),
+            "B_um": ch.B_um.tolist()}
 
     return {
         "constants": {"m_kg": fg.m, "m_l_kg": fg.m_l, "L_m": fg.L, "g_mps2": fg.g,
                       "d_Nms": d, "gamma_bar_m": fg.gamma_bar.tolist(), "l_m": l,
                       "k_delta": fg.k_delta.tolist(), "k_eps": fg.k_eps.tolist(),
                       "k_p": fg.k_p, "k_d": fg.k_d, "T_s_s": fs.Ts,
+                      "l1_unmatched_rolloff_radps": v["L1_UM_ROLLOFF"],
                       "l1_fs": {"K": [v["L1_FS_K"]] * 2, "tau_s": [v["L1_FS_TAU"]] * 2},
                       "l1_lv": {"K": [v["L1_LV_K_LAT"]] * 2 + [v["L1_LV_K_VERT"]] * 2,
                                 "tau_s": [v["L1_LV_TAU_LAT"]] * 2 + [v["L1_LV_TAU_VERT"]] * 2}},

@@ -62,6 +62,16 @@ PARAMS = table(
     ParamSpec("L1_LV_K_VERT", 7.5, "-", 0.0, 100.0, "lateral-vertical L1 gain, vertical inputs (Section 4.3)"),
     ParamSpec("L1_LV_TAU_LAT", 10.0, "s", 0.01, 1000.0, "lateral-vertical filter time constant, lateral (Section 4.3)"),
     ParamSpec("L1_LV_TAU_VERT", 15.0, "s", 0.01, 1000.0, "lateral-vertical filter time constant, vertical (Section 4.3)"),
+    # omega_r: D H_m^-1 H_um is biproper (H_m^-1 H_um has relative degree -1, D relative degree 1), so
+    # sigma_hat would reach u in the same sample (a 1 cm jump of a position estimate: 147 N at once).
+    # The roll-off omega_r / (s + omega_r) on that path makes u strictly proper. 5 rad/s: 5x the
+    # fastest closed-loop pole (0.94 rad/s), 8x the L1 filters' bandwidth (1 + K) / tau <= 0.6
+    # rad/s, about the lowest inner-loop bandwidth the formation asks for (4.7 rad/s,
+    # formation.INNER_LOOP_SEPARATION). tc1, seed 1, omega_r = 2 / 5 / 10 / 20 rad/s: e_p_av 1.025 /
+    # 1.012 / 1.014 / 1.008 m (1.008 with the feed-through, baseline 1.747), start-up peak of the
+    # L1 force 10 / 25 / 49 / 94 N (522 N with the feed-through).
+    ParamSpec("L1_UM_ROLLOFF", 5.0, "rad/s", 0.1, 1000.0,
+              "roll-off omega_r of the L1 unmatched compensation, strictly proper output (issue 10)"),
 )
 
 

@@ -45,9 +45,38 @@ def indicator_table(scenario: str, runs: dict) -> str:
     return "\n".join(lines + extra)
 
 
+CHANNELS = (("l1_fs", "forward-swing"), ("l1_lv", "lateral-vertical"))
+
+
+def l1_precondition_lines(rep: dict) -> list[str]:
+    """Theorem 1's hypotheses per channel from ``model_report``: what is printed, what holds and
+    what is checked instead."""
+    out = ["L1 preconditions (Theorem 1) with these gains:"]
+    for key, name in CHANNELS:
+        ch = rep[key]
+        h, p = ch["theorem1_spectral_norm_hypothesis"], ch["lyapunov_norm_used"]
+        verdict = "holds" if h["holds"] else "FAILS"
+        out.append(f"  {name}: hypothesis ||e^(A_m T_s)||_2 <= 1 - alpha: {verdict} "
+                   f"(||e^(A_m T_s)||_2 = {h['expm_norm_2']:.4f}, alpha = {h['alpha_2']:.4f})")
+        if not h["holds"]:
+            out.append(f"  {name}:   why: A_m is non-normal, log norm mu_2 = lambda_max((A_m + A_m^T)/2) = "
+                       f"{h['log_norm_2_per_s']:.4f} 1/s > 0, so ||e^(A_m t)||_2 = 1 + mu_2 t + ... > 1 "
+                       f"for short t: a smaller T_s does not help")
+        out.append(f"  {name}: used instead, the Lyapunov norm of V = x^T P x (A_m^T P + P A_m = -I): "
+                   f"||e^(A_m T_s)||_P = {p['expm_norm_P']:.8f} {'<' if p['holds'] else '>='} 1, "
+                   f"margin alpha_P = {p['alpha_P']:.3g}: {'holds' if p['holds'] else 'FAILS'}")
+        out.append(f"  {name}: output strictly proper: feed-through {ch['output_feedthrough_norm']:.3g} "
+                   f"(unmatched path rolled off at {ch['unmatched_rolloff_radps']:g} rad/s; without it "
+                   f"|K D H_m^-1 H_um|(s -> inf) = {ch['unmatched_feedthrough_without_rolloff']:.4g} N per unit "
+                   f"sigma_2)")
+        out.append(f"  {name}: DC gain C(0) = K / (1 + K) = "
+                   f"{', '.join(f'{c:.4f}' for c in ch['dc_gain_C0'])} (a figure: < 1 for every K > 0)")
+    return out
+
+
 def model_text(rep: dict) -> str:
-    """Human-readable ``slung model`` output."""
-    out = []
+    """Human-readable ``slung model`` output: the L1 preconditions, then every figure."""
+    out = l1_precondition_lines(rep) + [""]
     for key, val in rep.items():
         if isinstance(val, dict):
             out.append(f"{key}:")

@@ -91,3 +91,33 @@ def test_model_report_is_json_and_complete():
     assert all(re < 0 for re, _ in rep["eig_closed_fs"] + rep["eig_closed_lv"])
     for ch in ("l1_fs", "l1_lv"):
         assert rep[ch]["expm_norm_P"] < 1.0
+
+
+@pytest.mark.parametrize("ch,norm_2", [("l1_fs", 1.0436), ("l1_lv", 1.0037)])
+def test_model_report_states_paper_gains_violate_theorem1_spectral_norm_hypothesis(ch, norm_2):
+    # slung model must say that Theorem 1's ||e^{A_m T_s}||_2 <= 1 - alpha FAILS with the paper's
+    # gains (golden values: scipy expm at T_s = 0.01 s, as test_l1's
+    # test_paper_gains_violate_theorem1_spectral_norm_hypothesis), why, and the P norm used instead
+    rep = json.loads(json.dumps(lm.model_report()))  # as --json prints it
+    c = rep[ch]
+    h, p = c["theorem1_spectral_norm_hypothesis"], c["lyapunov_norm_used"]
+    assert h["holds"] is False and h["expm_norm_2"] == pytest.approx(norm_2, abs=5e-5)
+    assert h["alpha_2"] == pytest.approx(1.0 - h["expm_norm_2"], rel=1e-12) and h["alpha_2"] < 0
+    assert h["log_norm_2_per_s"] > 0 and "non-normal" in h["why"]
+    assert p["holds"] is True and p["expm_norm_P"] < 1.0
+    assert p["alpha_P"] == pytest.approx(1.0 - p["expm_norm_P"], rel=1e-12) and p["alpha_P"] > 0
+    assert c["output_feedthrough_norm"] == 0.0  # strictly proper L1 output (issue 10)
+    assert "C0" not in c and "not a check" in c["dc_gain_C0_note"]  # K / (1 + K) < 1 for every K
+
+
+def test_model_text_says_which_hypothesis_fails_and_what_is_used():
+    from ground_station.report import model_text
+    lines = model_text(lm.model_report()).splitlines()
+    for name, n2 in (("forward-swing", "1.0436"), ("lateral-vertical", "1.0037")):
+        fail = [s for s in lines if s.startswith(f"  {name}: hypothesis ||e^(A_m T_s)||_2 <= 1 - alpha: FAILS")]
+        assert len(fail) == 1 and f"||e^(A_m T_s)||_2 = {n2}" in fail[0]
+        used = [s for s in lines if s.startswith(f"  {name}: used instead") and "||e^(A_m T_s)||_P" in s]
+        assert len(used) == 1 and "margin alpha_P" in used[0] and used[0].endswith("holds")
+        assert any(s.startswith(f"  {name}:   why: A_m is non-normal") for s in lines)
+    # no line presents C(0) < 1 as a verified precondition
+    assert not any("C(0)" in s and "holds" in s for s in lines)
