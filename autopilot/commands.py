@@ -47,7 +47,10 @@ TELEMETRY = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: ("HEARTBEAT", 1_000_000),
              mavlink.MAVLINK_MSG_ID_ATTITUDE: ("ATTITUDE", 100_000),
              mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: ("LOCAL_POSITION_NED", 100_000),
              mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: ("GLOBAL_POSITION_INT", 100_000),
-             mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: ("MISSION_CURRENT", 1_000_000)}
+             mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: ("MISSION_CURRENT", 1_000_000),
+             # the hover-thrust estimate (PX4's hover_thrust_estimate topic): HTE_THR [normalised],
+             # HTE_INNOV [m/s^2], HTE_RATIO [-], one NAMED_VALUE_FLOAT each
+             mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: ("NAMED_VALUE_FLOAT", 500_000)}
 MIN_INTERVAL_US = 10_000  # the formation step: nothing new to tell faster than 100 Hz
 
 

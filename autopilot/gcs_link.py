@@ -57,6 +57,7 @@ class VehicleStatus:
     mission_seq: int = 0
     mission_total: int = 0
     mission_state: int = mavlink.MISSION_STATE_UNKNOWN  # MISSION_STATE enum (common.xml)
+    hover_thrust: dict | None = None  # VehicleAutopilot.hover_thrust_estimate() (PX4 hover_thrust_estimate)
 
 
 def euler_zyx(q) -> tuple[float, float, float]:
@@ -215,8 +216,8 @@ class GcsLink:
             due = self._due[msg_id] + interval
             self._due[msg_id] = due if due > t else t + interval  # keep the phase unless far behind
             msg = self._telemetry(msg_id, t, status)
-            if msg is not None:
-                self.broadcast(msg)
+            for m in (msg if isinstance(msg, list) else [] if msg is None else [msg]):
+                self.broadcast(m)
 
     def _telemetry(self, msg_id: int, t: int, s: VehicleStatus):
         ms = (t // 1000) & 0xFFFFFFFF
@@ -249,6 +250,13 @@ class GcsLink:
                 int(round(-p[2] * 1000.0)), cm[0], cm[1], cm[2], hdg)
         if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             return self._mission_current_msg(s.mission_seq, s.mission_total, s.mission_state, s.mode)
+        if msg_id == mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
+            h = s.hover_thrust
+            if not h:
+                return None
+            return [mavlink.MAVLink_named_value_float_message(ms, name, float(h[key]))
+                    for name, key in ((b"HTE_THR", "hover_thrust"), (b"HTE_INNOV", "accel_innov"),
+                                      (b"HTE_RATIO", "accel_innov_test_ratio"))]
         return None
 
     @staticmethod

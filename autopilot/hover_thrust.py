@@ -19,7 +19,9 @@ a heavier load or a weakened rotor raises T_h and the thrust with it (PX4 ``Posi
 with ``updateHoverThrust``). Only onboard data enter: the EKF's specific force, attitude and
 velocity, and the inner loop's allocated thrust.
 
-Filter details as PX4 (``zero_order_hover_thrust_ekf``): covariance growth q^2 dt^2 per update;
+Updates at 100 Hz, each on the means of the inner loop's samples over 10 ms (PX4 fuses EKF2's
+vertical acceleration at the EKF's rate, not raw IMU samples). Filter details as PX4
+(``zero_order_hover_thrust_ekf``): covariance growth q^2 dt^2 per update;
 NIS gate HTE_ACC_GATE; when the low-passed signed test ratio exceeds 0.2 (measurements rejected
 for a while: the hover thrust jumped) the variance is bumped; the acceleration noise variance R
 is learnt from the de-biased residual (time constant 2 s, clamped to [1, 400] (m/s^2)^2); R is
@@ -61,9 +63,11 @@ PARAMS = table(
 # low-pass, signed test-ratio low-pass, valid (0/1), time the validity test has held [s],
 # estimate in use (last valid), nominal hover thrust T_h0 (all thrusts normalised)
 (HT_EST, HT_VAR, HT_ACCVAR, HT_INNOV, HT_INNOV_VAR, HT_RATIO, HT_RES_LPF, HT_RATIO_LPF, HT_VALID,
- HT_VALID_T, HT_USED, HT_NOMINAL, HT_SIZE) = range(13)
-# config: process noise, gate, vz/vxy thresholds, estimate bounds, g [m/s^2], T_full [N], use (0/1)
-HC_Q, HC_GATE, HC_VZ, HC_VXY, HC_MIN, HC_MAX, HC_G, HC_TFULL, HC_USE, HC_SIZE = range(10)
+ HT_VALID_T, HT_USED, HT_NOMINAL, HT_ACC_SUM, HT_THR_SUM, HT_DT_SUM, HT_N, HT_SIZE) = range(17)
+# config: process noise, gate, vz/vxy thresholds, estimate bounds, g [m/s^2], T_full [N], use (0/1),
+# inner-loop samples averaged per update
+HC_Q, HC_GATE, HC_VZ, HC_VXY, HC_MIN, HC_MAX, HC_G, HC_TFULL, HC_USE, HC_AVG, HC_SIZE = range(11)
+UPDATE_RATE_HZ = 100.0  # Hz: PX4 fuses EKF2's vehicle_local_position (az), published at the EKF rate
 
 ACC_VAR_INIT = 5.0  # (m/s^2)^2, PX4 resetAccelNoise
 ACC_VAR_MIN, ACC_VAR_MAX = 1.0, 400.0  # (m/s^2)^2, PX4's clamp of the learnt noise
@@ -82,9 +86,11 @@ def values(overrides: dict | None = None) -> dict[str, float]:
     return v
 
 
-def config(v: dict[str, float], nominal_hover_n: float, g: float, thrust_full_n: float) -> np.ndarray:
+def config(v: dict[str, float], nominal_hover_n: float, g: float, thrust_full_n: float,
+           inner_rate_hz: float = 500.0) -> np.ndarray:
     """(HC_SIZE,) for :func:`hte_update`. nominal_hover_n [N]: T_h0; g [m/s^2]; thrust_full_n [N]:
-    the collective thrust at ROT_OMEGA_MAX (the normalisation)."""
+    the collective thrust at ROT_OMEGA_MAX (the normalisation); inner_rate_hz: the rate of
+    :func:`hte_sample` calls, averaged down to UPDATE_RATE_HZ."""
     if not (thrust_full_n > 0.0 and 0.0 < nominal_hover_n < thrust_full_n):
         raise ValueError(f"hover thrust estimator: nominal hover thrust {nominal_hover_n:.1f} N must lie in "
                          f"(0, {thrust_full_n:.1f}) N (the collective thrust at ROT_OMEGA_MAX)")
@@ -99,6 +105,11 @@ def config(v: dict[str, float], nominal_hover_n: float, g: float, thrust_full_n:
     c[HC_G] = g
     c[HC_TFULL] = thrust_full_n
     c[HC_USE] = v["MPC_USE_HTE"]
+    n = inner_rate_hz / UPDATE_RATE_HZ
+    if n < 1.0 or abs(n - round(n)) > 1e-9:
+        raise ValueError(f"hover thrust estimator: the inner-loop rate {inner_rate_hz:g} Hz must be an integer "
+                         f"multiple of its {UPDATE_RATE_HZ:g} Hz update rate")
+    c[HC_AVG] = round(n)
     return c
 
 
@@ -169,6 +180,24 @@ def hte_update(st, cfg, dt, acc_up, thrust_up, vz, vxy):
     st[HT_VALID] = 1.0 if st[HT_VALID_T] >= VALID_HOLD_S - 1e-9 else 0.0
     if st[HT_VALID] > 0.5:
         st[HT_USED] = st[HT_EST]
+
+
+@njit(cache=True)
+def hte_sample(st, cfg, dt, acc_up, thrust_up, vz, vxy):
+    """One inner-loop sample: summed, and every HC_AVG samples their means go to
+    :func:`hte_update` (PX4 fuses the EKF's 100 Hz vertical acceleration, not raw IMU samples).
+    Arguments as :func:`hte_update` (dt [s] since the previous sample)."""
+    st[HT_ACC_SUM] += acc_up
+    st[HT_THR_SUM] += thrust_up
+    st[HT_DT_SUM] += dt
+    st[HT_N] += 1.0
+    if st[HT_N] >= cfg[HC_AVG]:
+        n = st[HT_N]
+        hte_update(st, cfg, st[HT_DT_SUM], st[HT_ACC_SUM] / n, st[HT_THR_SUM] / n, vz, vxy)
+        st[HT_ACC_SUM] = 0.0
+        st[HT_THR_SUM] = 0.0
+        st[HT_DT_SUM] = 0.0
+        st[HT_N] = 0.0
 
 
 @njit(cache=True)

@@ -1,5 +1,5 @@
 """Messages that cross process boundaries over Zenoh, declared once (version 2: the Reference
-carries the mission's payload mass).
+carries the mission's payload mass, the Estimate the hover-thrust estimate).
 
 Every message is a fixed little-endian binary layout: a common header then float64 fields.
 Time is the simulator's ``time_usec`` of the step the data belongs to (lockstep: each
@@ -82,16 +82,20 @@ class Estimate:
     accel_body: np.ndarray  # (3,) m/s^2, bias-corrected specific force, body FRD, mean over the period
     thrust: float  # N, collective thrust the vehicle commanded (nominal rotor model)
     seq: int = 0
-    N = 14
+    hover_thrust: float = 0.0  # N, the autopilot's hover-thrust estimate (hover_thrust.py; for logs)
+    hte_test_ratio: float = 0.0  # -, its last innovation test ratio (for logs)
+    N = 16
 
     def encode(self) -> bytes:
         return _pack(TYPE_ESTIMATE, self.agent, 0, self.seq, self.time_usec,
-                     np.concatenate([self.position, self.velocity, self.quat, self.accel_body, [self.thrust]]))
+                     np.concatenate([self.position, self.velocity, self.quat, self.accel_body,
+                                     [self.thrust, self.hover_thrust, self.hte_test_ratio]]))
 
     @classmethod
     def decode(cls, buf: bytes) -> "Estimate":
         agent, _, seq, t, v = _unpack(buf, TYPE_ESTIMATE, cls.N, "Estimate")
-        return cls(agent, t, v[0:3].copy(), v[3:6].copy(), v[6:10].copy(), v[10:13].copy(), float(v[13]), seq)
+        return cls(agent, t, v[0:3].copy(), v[3:6].copy(), v[6:10].copy(), v[10:13].copy(), float(v[13]), seq,
+                   float(v[14]), float(v[15]))
 
 
 @dataclass

@@ -315,7 +315,8 @@ class Node:
         m = self.mission
         return VehicleStatus(self.armed, self.mode, est.position.copy(), est.velocity.copy(), est.quat.copy(),
                              np.zeros(3), m.current_seq if m else 0, len(self.missions.items),
-                             mavlink.MISSION_STATE_ACTIVE if m and not m.finished else mavlink.MISSION_STATE_NOT_STARTED)
+                             mavlink.MISSION_STATE_ACTIVE if m and not m.finished else mavlink.MISSION_STATE_NOT_STARTED,
+                             self.ap.hover_thrust_estimate())
 
     # ------------------------------------------------------------ lockstep
     def step(self, t_us: int, values: np.ndarray, fields_updated: int) -> None:
@@ -361,7 +362,7 @@ class Node:
         if self.agent == 1:
             self._mission_step(t_us, t, sample["position"])
         est = Estimate(self.agent, t_us, sample["position"], sample["velocity"], sample["quat"], sample["accel_body"],
-                       sample["thrust"], self.seq).encode()
+                       sample["thrust"], self.seq, sample["hover_thrust"], sample["hte_test_ratio"]).encode()
         self.seq += 1
         # this step's outputs, and the previous step's (the setpoint awaited may be that one's)
         outputs = [("estimate", self.agent, est)] + ([("reference", None, self.last_reference)]

@@ -30,7 +30,7 @@ from autopilot.ekf_predict import X_BA, X_BG, X_P, X_Q, X_V, ekf_predict
 from autopilot.ekf_update import fuse_baro, fuse_mag_heading
 from autopilot.estimator import Estimator
 from autopilot import hover_thrust as hte
-from autopilot.hover_thrust import hte_update, scaled_accel_setpoint, thrust_scale, thrust_up_fraction, vertical_acceleration
+from autopilot.hover_thrust import hte_sample, scaled_accel_setpoint, thrust_scale, thrust_up_fraction, vertical_acceleration
 from autopilot.hil_decode import (FLAGS_BARO, FLAGS_IMU, FLAGS_MAG, SM_ACCEL, SM_GYRO, SM_MAG,
                                   SM_PRESSURE, SM_SIZE, SM_TEMPERATURE, decode_hil_sensor_into,
                                   encode_actuator_controls_into)
@@ -120,8 +120,8 @@ def _control_core(blk, x, q, buf, a_sp, yaw_sp, dt, u_min, u_max, lag_gain, roto
 
     blk (C_SIZE,): the inner loop's arrays (CTL_FIELDS); x: the estimator state (gyro and
     accelerometer bias, velocity); q (4,) attitude; buf (V_SIZE,) the held sensor values.
-    run_hte (0/1, the estimator is initialised): fuse the vertical acceleration of this sample
-    with the thrust the inner loop allocated at the previous step (``hover_thrust.hte_update``);
+    run_hte (0/1, the estimator is initialised): the vertical acceleration of this sample with
+    the thrust the inner loop allocated at the previous step go to ``hover_thrust.hte_sample``;
     the acceleration setpoint is scaled by the estimate in use (``thrust_scale``) before the
     chain. With omega_max > 0 also the HIL_ACTUATOR_CONTROLS values
     (``encode_actuator_controls``) into controls (16,) float32.
@@ -134,7 +134,7 @@ def _control_core(blk, x, q, buf, a_sp, yaw_sp, dt, u_min, u_max, lag_gain, roto
             for i in range(3):
                 f[i] = buf[V_ACCEL + i] - x[X_BA + i]
             vxy = np.sqrt(x[X_V] * x[X_V] + x[X_V + 1] * x[X_V + 1])
-            hte_update(hte_st, hte_cfg, dt, vertical_acceleration(q, f, g),
+            hte_sample(hte_st, hte_cfg, dt, vertical_acceleration(q, f, g),
                        t_alloc * thrust_up_fraction(q) / hte_cfg[hte.HC_TFULL], x[X_V + 2], vxy)
     a_use = np.empty(3)
     scaled_accel_setpoint(a_sp, thrust_scale(hte_st, hte_cfg), g, a_use)
@@ -226,7 +226,8 @@ class VehicleAutopilot:
         self._q_level = np.array([1.0, 0.0, 0.0, 0.0])  # attitude used before the estimator starts
         self._no_controls = np.zeros(16, dtype=np.float32)
         self.rotor_cmd = np.zeros(8)
-        self.inner_period = 1.0 / CONTROL_PARAMS["MC_RATE_HZ"].default  # s
+        self.inner_rate_hz = CONTROL_PARAMS["MC_RATE_HZ"].default  # Hz
+        self.inner_period = 1.0 / self.inner_rate_hz  # s
         nv = {k: p.default for k, p in NOMINAL.items()}
         self._rho_ref = nv["ROT_RHO_REF"]
         self._rho_comp = nv["ROT_RHO_COMP"] > 0.5
@@ -241,7 +242,8 @@ class VehicleAutopilot:
         hv = hte.values(hte_params)
         self.nominal_hover_thrust = float(acc[AC_MASS] * (acc[AC_G] - self.a_sp[2]))  # N
         self.hte_cfg = hte.config(hv, self.nominal_hover_thrust, float(acc[AC_G]),
-                                  max_collective_thrust({k: p.default for k, p in NOMINAL.items()}))
+                                  max_collective_thrust({k: p.default for k, p in NOMINAL.items()}),
+                                  float(self.inner_rate_hz))
         self.hte_state = hte.new_state(hv, self.hte_cfg, self.nominal_hover_thrust)
 
     # ------------------------------------------------------------------ sensors
@@ -357,9 +359,13 @@ class VehicleAutopilot:
 
         position, velocity (NED, m, m/s), quat [w, x, y, z], the bias-corrected specific force
         (body FRD, m/s^2) averaged over the IMU samples since the previous call, and the
-        collective thrust [N] of the last inner-loop step (nominal rotor model).
+        collective thrust [N] of the last inner-loop step (nominal rotor model); for the logs,
+        the hover-thrust estimate [N] and its last innovation test ratio.
         """
         pos, vel, quat, accel = _sample_core(self.estimator.x, self._buf, self._accel_n)
         self._accel_n = 0
+        st = self.hte_state
         return {"position": pos, "velocity": vel, "quat": quat, "accel_body": accel,
-                "thrust": float(self.inner.diag[D_THRUST])}
+                "thrust": float(self.inner.diag[D_THRUST]),
+                "hover_thrust": float(st[hte.HT_EST] * self.hte_cfg[hte.HC_TFULL]),
+                "hte_test_ratio": float(st[hte.HT_RATIO])}

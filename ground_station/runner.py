@@ -34,7 +34,7 @@ from autopilot.vehicle import VehicleAutopilot, vehicle_options
 from ground_station.indicators import compute_indicators
 from ground_station.mission_build import build_items, default_home
 from ground_station.scenario import Scenario
-from ground_station.timeseries import TimeSeries, write_closed_loop_row
+from ground_station.timeseries import C_HTE, TimeSeries, write_closed_loop_row
 from simulator.hil_codec import (N_SENSOR_VALUES, decode_actuator_controls_pair, encode_hil_gps,
                                  encode_hil_sensor_pair)
 from simulator.trim import hover_trim
@@ -240,6 +240,9 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
                                                 mission.waypoint_index)
             res = pair_finish(node1, node2, code, args[0])  # raises if a node failed; a_1, l1_1, l1_2, a_2
             series.n = row + 1
+            log_row = series.data[row]
+            for (c_ht, c_ratio), smp in zip(C_HTE, (s1, s2)):  # what the Estimates carry in the SITL
+                log_row[c_ht], log_row[c_ratio] = smp["hover_thrust"], smp["hte_test_ratio"]
             if setpoint_delay == 0:
                 ap1.set_accel_setpoint(res[0])
                 ap2.set_accel_setpoint(res[3])

@@ -334,6 +334,8 @@ def _series(truth_csv: Path, rec: Recorder, slots) -> TimeSeries:
                 out[SLICES[f"att{i}_est"]] = (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
                                               math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
                                               math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+                out[SLICES[f"hover_thrust_{i}"]] = e.hover_thrust
+                out[SLICES[f"hte_ratio_{i}"]] = e.hte_test_ratio
             sp = rec.data["setpoint"].get((i, t_us))
             if sp is not None:
                 out[SLICES[f"a_sp{i}"]] = sp.accel
