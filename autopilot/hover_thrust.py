@@ -41,9 +41,11 @@ from numba import njit
 from autopilot.params import ParamSpec, defaults, table
 
 PARAMS = table(
-    ParamSpec("MPC_USE_HTE", 1.0, "-", 0.0, 1.0,
+    ParamSpec("MPC_USE_HTE", 0.0, "-", 0.0, 1.0,
               "1: the acceleration-setpoint to thrust conversion uses the hover-thrust estimate (PX4 "
-              "MPC_USE_HTE, default 1); 0: the nominal model only (SPEC-NOTES §5, literal reading)"),
+              "MPC_USE_HTE, PX4's default 1); 0 (our default): the nominal model only, the reading of the "
+              "paper closest to its Tables 1 and 3 (`slung study`, README: Reproduction study); the "
+              "estimator runs and is logged either way"),
     ParamSpec("HTE_HT_NOISE", 0.0036, "1/s", 0.0001, 1.0,
               "hover thrust process noise [normalised thrust / s] (PX4 default 0.0036): variance grows "
               "by HTE_HT_NOISE^2 dt^2 per update"),

@@ -84,18 +84,19 @@ class Estimate:
     seq: int = 0
     hover_thrust: float = 0.0  # N, the autopilot's hover-thrust estimate (hover_thrust.py; for logs)
     hte_test_ratio: float = 0.0  # -, its last innovation test ratio (for logs)
-    N = 16
+    hte_innov: float = 0.0  # m/s^2, its last vertical-acceleration innovation (for logs)
+    N = 17
 
     def encode(self) -> bytes:
         return _pack(TYPE_ESTIMATE, self.agent, 0, self.seq, self.time_usec,
                      np.concatenate([self.position, self.velocity, self.quat, self.accel_body,
-                                     [self.thrust, self.hover_thrust, self.hte_test_ratio]]))
+                                     [self.thrust, self.hover_thrust, self.hte_test_ratio, self.hte_innov]]))
 
     @classmethod
     def decode(cls, buf: bytes) -> "Estimate":
         agent, _, seq, t, v = _unpack(buf, TYPE_ESTIMATE, cls.N, "Estimate")
         return cls(agent, t, v[0:3].copy(), v[3:6].copy(), v[6:10].copy(), v[10:13].copy(), float(v[13]), seq,
-                   float(v[14]), float(v[15]))
+                   float(v[14]), float(v[15]), float(v[16]))
 
 
 @dataclass

@@ -49,7 +49,7 @@ SPEED_MAX_M_S = 30.0  # m/s, far above what a 170 kg slung formation flies
 MASS_MIN_KG, MASS_MAX_KG = 0.1, 2000.0  # sitl.md: payload mass range
 TIME_EPS_S = 1e-9  # s, tolerance of time comparisons (sums of 0.01 s samples), as reference.py
 _ZERO3 = np.zeros(3)  # read only
-ACCEPTANCE_MODES = ("slot", "horizontal", "centre")  # MIS_ACC_MODE 0, 1, 2 (SPEC-NOTES §5)
+ACCEPTANCE_MODES = ("slot", "horizontal", "centre", "centre-horizontal")  # MIS_ACC_MODE 0..3 (SPEC-NOTES §5)
 TIMEOUT_PAYLOAD = ("skip", "apply")  # MIS_TOUT_PAYLD 0, 1
 
 
@@ -245,7 +245,8 @@ class MissionExecutor:
     NED [m]: the reference before the mission starts; wp_timeout_s: MIS_WP_TOUT (SPEC-NOTES §5).
     acceptance (MIS_ACC_MODE, SPEC-NOTES §5): "slot" (Agent 1 within the radius of its slot in
     3D), "horizontal" (the same in North and East), "centre" (the formation's centre
-    (r_1 + r_2) / 2 within the radius of the waypoint: ``update`` then needs Agent 2's position).
+    (r_1 + r_2) / 2 within the radius of the waypoint: ``update`` then needs Agent 2's position),
+    "centre-horizontal" (the centre, North and East only).
     timeout_payload (MIS_TOUT_PAYLD): "skip" the payload items of a timed-out waypoint, or "apply".
 
     Semantics (sitl.md; SPEC-NOTES §2, §5):
@@ -275,7 +276,7 @@ class MissionExecutor:
         self.wp_timeout_s = float(wp_timeout_s)
         self.default_radius_m = float(default_radius_m)  # SPEC-NOTES §5: 0.5 m
         if acceptance not in ACCEPTANCE_MODES:
-            raise ValueError(f"mission acceptance {acceptance!r}: allowed {ACCEPTANCE_MODES} (MIS_ACC_MODE 0, 1, 2)")
+            raise ValueError(f"mission acceptance {acceptance!r}: allowed {ACCEPTANCE_MODES} (MIS_ACC_MODE 0..3)")
         if timeout_payload not in TIMEOUT_PAYLOAD:
             raise ValueError(f"mission timeout_payload {timeout_payload!r}: allowed {TIMEOUT_PAYLOAD} (MIS_TOUT_PAYLD 0, 1)")
         self.acceptance = acceptance  # SPEC-NOTES §5 readings
@@ -401,10 +402,10 @@ class MissionExecutor:
         """(point, offset): the acceptance test measures point - (waypoint + offset): Agent 1 and its
         slot offset d_bar_1, or the formation's centre (r_1 + r_2) / 2 and no offset."""
         p1 = np.asarray(agent1_position, float)
-        if self.acceptance != "centre":
+        if not self.acceptance.startswith("centre"):
             return p1, self.slot_offset
         if agent2_position is None:
-            raise ValueError("mission acceptance 'centre' (MIS_ACC_MODE 2): update() needs Agent 2's position")
+            raise ValueError(f"mission acceptance {self.acceptance!r}: update() needs Agent 2's position")
         return 0.5 * (p1 + np.asarray(agent2_position, float)), _ZERO3
 
     def _evaluate(self, t: float, tested: tuple, events: list) -> bool:
@@ -413,7 +414,7 @@ class MissionExecutor:
             return False  # the reference is still travelling
         pos, offset = tested
         err = pos - (w["target"] + offset)
-        if self.acceptance == "horizontal":
+        if self.acceptance.endswith("horizontal"):
             err = err[:2]
         t_done = None
         if math.sqrt(err.dot(err)) < w["radius"]:  # = np.linalg.norm(err): sqrt of the same dot

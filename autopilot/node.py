@@ -279,7 +279,7 @@ class Node:
         options = mission_options(self.params.values)
         self.mission = MissionExecutor(items, self.origin, self.slot if self.agent == 1 else -self.slot,
                                        self.start_reference, self.params.get("MIS_WP_TOUT"), **options)
-        if self.agent == 1 and options["acceptance"] == "centre" and self.agent2_estimates is None:
+        if self.agent == 1 and options["acceptance"].startswith("centre") and self.agent2_estimates is None:
             # the formation's centre needs Agent 2's estimate (of the previous formation period)
             self.agent2_estimates = self.zenoh.inbox("estimate", 2, Estimate.decode)
         self.mission.start(t_s, seq)
@@ -362,7 +362,8 @@ class Node:
         if self.agent == 1:
             self._mission_step(t_us, t, sample["position"])
         est = Estimate(self.agent, t_us, sample["position"], sample["velocity"], sample["quat"], sample["accel_body"],
-                       sample["thrust"], self.seq, sample["hover_thrust"], sample["hte_test_ratio"]).encode()
+                       sample["thrust"], self.seq, sample["hover_thrust"], sample["hte_test_ratio"],
+                       sample["hte_innov"]).encode()
         self.seq += 1
         # this step's outputs, and the previous step's (the setpoint awaited may be that one's)
         outputs = [("estimate", self.agent, est)] + ([("reference", None, self.last_reference)]

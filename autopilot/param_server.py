@@ -35,10 +35,12 @@ PARAMS = table(
               "a waypoint not reached this long after the reference got to it is given up (SPEC-NOTES §5)"),
     ParamSpec("MIS_ACC_RAD", 0.5, "m", 0.01, 100.0,
               "acceptance radius of a waypoint whose param2 is 0 (SPEC-NOTES §5: 0.5 m; PX4 NAV_ACC_RAD)"),
-    ParamSpec("MIS_ACC_MODE", 0.0, "-", 0.0, 2.0,
+    ParamSpec("MIS_ACC_MODE", 3.0, "-", 0.0, 3.0,
               "what must be within the acceptance radius of a waypoint (SPEC-NOTES §5): 0 Agent 1 at its "
-              "slot WP + d_bar_1 in 3D (default), 1 the same in North and East only, 2 the formation's "
-              "centre (r_1 + r_2) / 2 at WP in 3D (Agent 2's estimate of the previous formation period)"),
+              "slot WP + d_bar_1 in 3D (the literal reading), 1 the same in North and East only, 2 the "
+              "formation's centre (r_1 + r_2) / 2 at WP in 3D (Agent 2's estimate of the previous "
+              "formation period), 3 (default) the centre in North and East only: the reading closest to "
+              "Table 3 (`slung study`)"),
     ParamSpec("MIS_TOUT_PAYLD", 0.0, "-", 0.0, 1.0,
               "payload-mass items after a waypoint that timed out: 0 skipped (default: the load is only "
               "taken or dropped where the formation got to), 1 applied as if it had been reached"),

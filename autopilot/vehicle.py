@@ -360,7 +360,7 @@ class VehicleAutopilot:
         position, velocity (NED, m, m/s), quat [w, x, y, z], the bias-corrected specific force
         (body FRD, m/s^2) averaged over the IMU samples since the previous call, and the
         collective thrust [N] of the last inner-loop step (nominal rotor model); for the logs,
-        the hover-thrust estimate [N] and its last innovation test ratio.
+        the hover-thrust estimate [N], its last innovation test ratio and innovation [m/s^2].
         """
         pos, vel, quat, accel = _sample_core(self.estimator.x, self._buf, self._accel_n)
         self._accel_n = 0
@@ -368,4 +368,4 @@ class VehicleAutopilot:
         return {"position": pos, "velocity": vel, "quat": quat, "accel_body": accel,
                 "thrust": float(self.inner.diag[D_THRUST]),
                 "hover_thrust": float(st[hte.HT_EST] * self.hte_cfg[hte.HC_TFULL]),
-                "hte_test_ratio": float(st[hte.HT_RATIO])}
+                "hte_test_ratio": float(st[hte.HT_RATIO]), "hte_innov": float(st[hte.HT_INNOV])}

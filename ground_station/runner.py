@@ -162,7 +162,7 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     mission.start(0.0)
     # MIS_ACC_MODE 2: Agent 2's estimate of the previous formation period (autopilot 1 has it from
     # Zenoh one period late), its start slot at first
-    agent2_prev = (ref0 + slot2) if options["acceptance"] == "centre" else None
+    agent2_prev = (ref0 + slot2) if options["acceptance"].startswith("centre") else None
     faults = list(s.faults)
     events: list = []
     n_steps = int(round(s.duration_s / truth.dt))
@@ -241,8 +241,9 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             res = pair_finish(node1, node2, code, args[0])  # raises if a node failed; a_1, l1_1, l1_2, a_2
             series.n = row + 1
             log_row = series.data[row]
-            for (c_ht, c_ratio), smp in zip(C_HTE, (s1, s2)):  # what the Estimates carry in the SITL
-                log_row[c_ht], log_row[c_ratio] = smp["hover_thrust"], smp["hte_test_ratio"]
+            for (c_ht, c_ratio, c_innov), smp in zip(C_HTE, (s1, s2)):  # what the Estimates carry in the SITL
+                log_row[c_ht], log_row[c_ratio], log_row[c_innov] = (smp["hover_thrust"], smp["hte_test_ratio"],
+                                                                     smp["hte_innov"])
             if setpoint_delay == 0:
                 ap1.set_accel_setpoint(res[0])
                 ap2.set_accel_setpoint(res[3])

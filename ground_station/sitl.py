@@ -336,6 +336,7 @@ def _series(truth_csv: Path, rec: Recorder, slots) -> TimeSeries:
                                               math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
                 out[SLICES[f"hover_thrust_{i}"]] = e.hover_thrust
                 out[SLICES[f"hte_ratio_{i}"]] = e.hte_test_ratio
+                out[SLICES[f"hte_innov_{i}"]] = e.hte_innov
             sp = rec.data["setpoint"].get((i, t_us))
             if sp is not None:
                 out[SLICES[f"a_sp{i}"]] = sp.accel

@@ -50,6 +50,9 @@ READINGS = (
     _reading("mass-ff", "the mission's payload mass fed into Eq. (22)", FORM_MASS_FF=1),
     _reading("hte+horizontal", "hover-thrust estimate, horizontal acceptance", MPC_USE_HTE=1, MIS_ACC_MODE=1),
     _reading("hte+centre", "hover-thrust estimate, centre acceptance", MPC_USE_HTE=1, MIS_ACC_MODE=2),
+    _reading("centre-horizontal", "the formation's centre at the waypoint in North and East", MIS_ACC_MODE=3),
+    _reading("hte+centre-horizontal", "hover-thrust estimate, centre acceptance in North and East",
+             MPC_USE_HTE=1, MIS_ACC_MODE=3),
 )
 MISSION_PARAMS = ("MIS_ACC_MODE", "MIS_TOUT_PAYLD", "FORM_MASS_FF")
 CONTROLLERS = ("baseline", "l1")
@@ -64,12 +67,14 @@ def readings_for(scenario) -> list[Reading]:
     return [r for r in READINGS if all(v == LITERAL[k] for k, v in r.params if k in MISSION_PARAMS)]
 
 
-def default_reading() -> str | None:
-    """The name of the reading the parameter defaults are, or None."""
+def default_reading(scenario=None) -> str | None:
+    """The name of the reading the parameter defaults are for ``scenario`` (a trajectory: the
+    mission parameters do not matter), or None."""
     from autopilot.param_server import ParamServer
     d = ParamServer().values
-    for r in READINGS:
-        if all(d[k] == v for k, v in r.params):
+    mission = scenario is None or scenario.reference_type == "waypoints"
+    for r in (READINGS if scenario is None else readings_for(scenario)):
+        if all(d[k] == v for k, v in r.params if mission or k not in MISSION_PARAMS):
             return r.name
     return None
 
@@ -145,7 +150,7 @@ def run_study(scenario, seed: int = 1, params: dict | None = None, workers: int 
     best = min(rows, key=lambda x: x["score"]) if rows else None
     return {"scenario": scenario.name, "seed": seed, "extra_params": dict(params or {}),
             "paper": PAPER_TABLES.get(scenario.name, {}), "readings": rows,
-            "closest": best["reading"] if best else None, "defaults": default_reading()}
+            "closest": best["reading"] if best else None, "defaults": default_reading(scenario)}
 
 
 def markdown(study: dict) -> str:

@@ -55,6 +55,7 @@ for _i in (1, 2):
         (f"hover_thrust_{_i}", 1, None, "N", f"agent {_i}'s hover-thrust estimate (autopilot/hover_thrust.py), "
                                              "in N of the nominal rotor model"),
         (f"hte_ratio_{_i}", 1, None, "-", f"agent {_i}'s hover-thrust innovation test ratio (< 1: fused)"),
+        (f"hte_innov_{_i}", 1, None, "m/s^2", f"agent {_i}'s hover-thrust vertical-acceleration innovation"),
     ]
 
 
@@ -87,7 +88,7 @@ C_RL, C_VL, C_MASS = _C["r_l"], _C["v_l"], _C["payload_mass"]
 C_SWING, C_SWING_RATE, C_SWING_EST, C_SWING_RATE_EST = (_C["swing"], _C["swing_rate"], _C["swing_est"],
                                                         _C["swing_rate_est"])
 C_IDEAL, C_WP = _C["ideal_power_1"], _C["wp_index"]
-C_HTE = ((_C["hover_thrust_1"], _C["hte_ratio_1"]), (_C["hover_thrust_2"], _C["hte_ratio_2"]))
+C_HTE = tuple((_C[f"hover_thrust_{i}"], _C[f"hte_ratio_{i}"], _C[f"hte_innov_{i}"]) for i in (1, 2))
 _VS = layout.VEHICLE_SIZE
 _ideal_power = njit(ideal_hover_power)  # the same formula compiled (inlined into the cached kernel)
 

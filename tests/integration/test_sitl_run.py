@@ -72,7 +72,8 @@ def test_scenario_end_to_end_equals_slung_run(sitl, tmp_path, base):
     ts = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
     assert ts.shape[0] == round(duration_s * 100) + 1
     runner = ref.series.arrays()
-    for col in ("r1", "r2", "v1", "v2", "r_l", "omega1", "r1_est", "a_sp2", "a_l1_2", "swing_est"):
+    for col in ("r1", "r2", "v1", "v2", "r_l", "omega1", "r1_est", "a_sp2", "a_l1_2", "swing_est", "hover_thrust_1",
+                "hte_ratio_2", "hte_innov_1"):
         assert np.max(np.abs(ts[:, SLICES[col]].reshape(runner[col].shape) - runner[col])) <= 1e-9, col
     summary = json.loads((out / "sim" / "simulator_summary.json").read_text())
     assert summary["steps"] == round(duration_s / 0.002) and summary["exit_code"] == 0

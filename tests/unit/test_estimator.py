@@ -12,11 +12,9 @@ a gyro bias of 0.03-0.05 deg/s (ours), the project's magnetic field (simulator/t
 values, WMM), ISA pressure with 1 Pa noise. Seeded numpy Generator.
 """
 import math
-import time
 
 import numpy as np
 import pytest
-from numba import njit
 
 from autopilot.ekf_predict import ekf_predict, quat_mul_into, rotvec_to_quat
 from autopilot.ekf_update import (S_REJ_BARO, S_REJ_HDG, S_REJ_POS, S_REJ_VEL, S_RESET_POS,
@@ -268,34 +266,3 @@ def test_static_levelling_and_parameter_checks():
     assert pack_params({"EKF_ACC_NOISE": 0.03})[P_ACC_NOISE] == 0.03
 
 
-@njit(cache=False)
-def _predict_loop(x, P, aux, work, gyro, accel, prm, n):
-    for _ in range(n):
-        ekf_predict(x, P, aux, work, gyro, accel, 0.002, prm)
-
-
-@njit(cache=False)
-def _update_loop(x, P, aux, status, pos, vel, mag, prm, n):
-    for _ in range(n):
-        fuse_gnss(x, P, aux, status, pos, vel, prm)
-        fuse_mag_heading(x, P, status, mag, prm)
-
-
-def test_core_cost_per_call(run):
-    # Budget: < 10 us per predict (500 Hz x 2 vehicles at >= 50x real time); measured ~0.7 us
-    # in a compiled loop, ~1.5 us through the Python wrapper.
-    est = run["est"]
-    x, P, aux, status = est.x.copy(), est.P.copy(), est.aux.copy(), est.status.copy()
-    gyro, accel = np.array([0.01, -0.02, 0.03]), np.array([0.1, 1.4, -9.7])
-    _predict_loop(x, P, aux, est._work, gyro, accel, est.prm, 10)
-    n = 20000
-    t0 = time.perf_counter()
-    _predict_loop(x, P, aux, est._work, gyro, accel, est.prm, n)
-    per_predict = (time.perf_counter() - t0) / n
-    assert per_predict < 10e-6
-    # one GNSS fix (6 scalar updates) plus one heading update: < 20 us (measured ~1.5 us)
-    pos, vel, mag = x[4:7].copy(), x[7:10].copy(), np.array([0.2, 0.02, 0.4])
-    _update_loop(x, P, aux, status, pos, vel, mag, est.prm, 10)
-    t0 = time.perf_counter()
-    _update_loop(x, P, aux, status, pos, vel, mag, est.prm, 2000)
-    assert (time.perf_counter() - t0) / 2000 < 20e-6

@@ -42,7 +42,7 @@ def _feed(st, cfg, n, thrust_n, true_hover_n, noise=0.0, seed=0, vz=0.0, vxy=0.0
 
 
 def test_estimate_starts_at_the_nominal_hover_and_scale_is_one():
-    st, cfg = _filter()
+    st, cfg = _filter(MPC_USE_HTE=1)
     assert st[hte.HT_EST] * T_FULL == pytest.approx(HOVER0, rel=1e-12)
     assert hte.thrust_scale(st, cfg) == 1.0  # exactly: T_h0 / T_h0
     assert st[hte.HT_VAR] == pytest.approx(0.1 ** 2)  # HTE_HT_ERR_INIT (PX4 default 0.1)
@@ -53,7 +53,7 @@ def test_converges_to_the_analytic_hover_thrust_of_a_heavier_load():
     nominal. The vehicle holds the nominal-scaled thrust while it sinks at a = g T / T_h - g;
     the estimate must reach T_h within 0.5 % in 30 s (measured: 0.01 % with 0.5 m/s^2 noise)."""
     true_n = (M_NOM + 75.0) * G
-    st, cfg = _filter()
+    st, cfg = _filter(MPC_USE_HTE=1)
     _feed(st, cfg, int(30.0 / DT), HOVER0, true_n, noise=0.5, seed=3)
     assert st[hte.HT_EST] * T_FULL == pytest.approx(true_n, rel=5e-3)
     assert st[hte.HT_VALID] == 1.0  # variance below 1e-3 for 2 s
@@ -118,12 +118,13 @@ def test_config_refuses_a_hover_outside_the_thrust_range():
 @pytest.fixture(scope="module")
 def pickup_hover():
     """tc2's first waypoint only (the 150 kg pick-up when it is reached, about 20 s), then the
-    formation hovers there to t = 90 s with the heavier load."""
+    formation hovers there to t = 90 s with the heavier load; the estimate in the thrust
+    conversion (MPC_USE_HTE = 1, PX4's default)."""
     from ground_station.runner import run
     from ground_station.scenario import load_scenario
     s = load_scenario("tc2")
     s = dataclasses.replace(s, waypoints=s.waypoints[:1], duration_s=90.0, stop="fixed")
-    return run(s, "l1", 1)
+    return run(s, "l1", 1, params={"MPC_USE_HTE": 1})
 
 
 def test_plant_learns_the_true_load_share_after_the_pickup(pickup_hover):

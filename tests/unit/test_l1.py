@@ -1,6 +1,5 @@
 """L1 piecewise-constant augmentation, Eqs. (33)-(42), on the linear channel models."""
 import math
-import time
 
 import numpy as np
 import pytest
@@ -306,18 +305,6 @@ def test_packed_sizes_follow_the_strictly_proper_law(channels):
         n, m, ns = ch._dims
         assert ns == n + m and ch.packed_size() == l1.packed_sizes(n, m, ns)
         assert len(ch._mats) == 7 and ch._mats[-1].shape == (m, ns)  # Cc last: u = Cc s only
-
-
-def test_step_cost_is_small(channels):
-    for ch in channels:
-        x = np.full(ch.n, 0.01)
-        ch.reset()
-        ch.step(x)
-        t0 = time.perf_counter()
-        for _ in range(2000):
-            ch.step(x)
-        per = (time.perf_counter() - t0) / 2000
-        assert per < 50e-6, f"{ch.name}: {per * 1e6:.1f} us per step"  # measured ~2.5 us
 
 
 def test_tc1_start_up_and_gnss_updates_move_the_l1_command_smoothly():
