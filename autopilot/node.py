@@ -207,6 +207,7 @@ class Node:
                                    fc.swing_axis(self.start_reference + fc.slots[0], self.start_reference + fc.slots[1]))
         self.a_trim = fc.accel_setpoint(u_trim)
         self.ap = VehicleAutopilot(self.i, self.origin, self.a_trim, **vehicle_options(self.params.values))
+        self.params.on_change(self._param_changed)
         self.omega_max = NOMINAL["ROT_OMEGA_MAX"].default
         self.controls = np.zeros(16, dtype=np.float32)  # HIL_ACTUATOR_CONTROLS.controls of this step
         self.zenoh = ZenohLink(a.namespace, self.i, a.zenoh_base_port, a.zenoh_router, log_prefix=self.tag)
@@ -239,6 +240,13 @@ class Node:
 
     def log(self, text: str) -> None:
         print(f"{self.tag} {text}", file=sys.stderr, flush=True)
+
+    def _param_changed(self, name: str, value: float) -> None:
+        """A PARAM_SET the vehicle applies in flight (the others act at start: issue 13)."""
+        if name == "MPC_USE_HTE":
+            self.ap.use_hover_thrust_estimate(value > 0.5)
+            self.log(f"MPC_USE_HTE = {value:g}: the thrust conversion "
+                     + ("uses the hover-thrust estimate" if value > 0.5 else "is the nominal one"))
 
     # ------------------------------------------------------------ ground station
     def _poll_gcs(self, t_us: int) -> list:

@@ -342,6 +342,10 @@ class VehicleAutopilot:
                                        self.hte_state, self.hte_cfg, int(est.initialised))
         return self.rotor_cmd
 
+    def use_hover_thrust_estimate(self, on: bool) -> None:
+        """MPC_USE_HTE in flight: the thrust conversion takes (or stops taking) the estimate in use."""
+        self.hte_cfg[hte.HC_USE] = 1.0 if on else 0.0
+
     # ------------------------------------------------------------------ outputs
     def hover_thrust_estimate(self) -> dict:
         """PX4's ``hover_thrust_estimate`` topic: hover_thrust (normalised) and in N, its variance,

@@ -5,7 +5,8 @@ from ground_station.indicators import PAPER_TABLES
 
 ROWS = [("t_m", "t_m [s]"), ("e_p_av", "e_p_av [m]"), ("e_v_av", "e_v_av [m/s]"),
         ("e_p_max", "e_p_max [m]"), ("e_v_max", "e_v_max [m/s]"), ("E_prop", "E_prop [Wh]"),
-        ("e_p_av_per_agent_rms", "e_p_av / sqrt(2) [m]"), ("power_ratio_to_ideal", "P_shaft / P_ideal [-]")]
+        ("e_p_av_per_agent_rms", "e_p_av / sqrt(2) [m]"), ("e_p_max_per_agent_rms", "e_p_max / sqrt(2) [m]"),
+        ("power_ratio_to_ideal", "P_shaft / P_ideal [-]")]
 
 
 def _rel(a: float, b: float) -> str:

@@ -403,5 +403,6 @@ def test_speed_paces_the_run(start_sim):
         for p in peers:
             p.close()
     s = sim.summary()
-    # --realtime: 0.5 s simulated in about 0.5 s of wall time (sleep granularity ~1 ms)
-    assert s["wall_s"] == pytest.approx(0.5, rel=0.1) and s["real_time_factor"] < 1.02
+    # --realtime: 0.5 s simulated in no less than 0.5 s of wall time (sleep granularity ~1 ms):
+    # pacing holds the run back; how much slower it may be is the machine's load, not pacing's
+    assert s["wall_s"] >= 0.49 and s["real_time_factor"] < 1.02

@@ -1,5 +1,6 @@
 """Baseline formation control, Eqs. (27)-(32), and the PX4 acceleration-setpoint conversion."""
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -107,3 +108,23 @@ def test_px4_acceleration_setpoint_round_trip(fg):
     assert np.max(np.abs(fm.thrust_from_accel_setpoint(a, fg.m, fg.g) - u1b)) < 1e-10  # back to trim
     # a lone vehicle holding its own weight asks for zero kinematic acceleration
     assert np.array_equal(fm.px4_accel_setpoint(np.array([0.0, 0.0, -fg.m * fg.g]), fg.m, fg.g), np.zeros(3))
+
+
+def test_mass_feed_forward_gives_the_trim_of_eq_22_for_the_new_mass():
+    """FORM_MASS_FF: the trim forces follow the mission's payload mass. Eq. (22) for 150 kg, by
+    hand: each vehicle holds (m + m_l / 2) g = 145 g = 1421.96 N up and the cable's horizontal
+    pull 75 g tan(asin(5 / 15)) = 260.05 N inward (L = 15 m, half separation 5 m)."""
+    from autopilot.formation_core import FormationNodeCore
+    from autopilot.formation import FP_UBAR
+    node = FormationNodeCore(1, "baseline")
+    assert node.trim_payload_mass == 100.0  # LOAD_MASS
+    node.set_payload_mass(150.0)
+    g = node.core.gains.g
+    horiz = 75.0 * g * math.tan(math.asin(5.0 / 15.0))
+    u1 = node.core.fp[FP_UBAR:FP_UBAR + 3]
+    u2 = node.core.fp[FP_UBAR + 3:FP_UBAR + 6]
+    assert u1 == pytest.approx([0.0, horiz, -145.0 * g], abs=1e-9)
+    assert u2 == pytest.approx([0.0, -horiz, -145.0 * g], abs=1e-9)
+    assert node.trim_payload_mass == 150.0
+    with pytest.raises(ValueError, match="finite mass > 0"):
+        node.set_payload_mass(float("nan"))

@@ -209,3 +209,45 @@ def test_horizontal_only_acceptance_ignores_height():
         pos = item_local_ned(items[0], HOME) + SLOT1 + [0.0, 0.0, 3.0]  # 3 m low (SPEC-NOTES §5 option)
         done = [k * DT for k in range(300) for e in ex.update(k * DT, pos)[3] if e.kind == "reached"]
         assert done == pytest.approx(expect, abs=1e-9)
+
+
+def test_centre_acceptance_cancels_a_symmetric_inward_pull():
+    """SPEC-NOTES §5 reading (MIS_ACC_MODE 2 / 3): a heavier load pulls both vehicles 1.2 m inward
+    and 3 m low. Agent 1 alone is never inside 0.5 m of its slot; the formation's centre
+    (r_1 + r_2) / 2 is exactly at the waypoint in North/East (the pulls cancel) and 3 m low in 3D."""
+    items = items_from_local([("waypoint", (10.0, 0.0, -50.0), 1.0, 0.5)], HOME)
+    target = item_local_ned(items[0], HOME)
+    pull = np.array([0.0, 1.2, 0.0])
+    low = np.array([0.0, 0.0, 3.0])
+    p1, p2 = target + SLOT1 - pull + low, target - SLOT1 + pull + low
+    expect = {"slot": [], "horizontal": [], "centre": [], "centre-horizontal": [1.0]}
+    for mode, want in expect.items():
+        ex = MissionExecutor(items, HOME, SLOT1, [0.0, 0.0, -50.0], 60.0, acceptance=mode)
+        ex.start(0.0)
+        done = [k * DT for k in range(300) for e in ex.update(k * DT, p1, p2)[3] if e.kind == "reached"]
+        assert done == pytest.approx(want, abs=1e-9), mode
+    ex = MissionExecutor(items, HOME, SLOT1, [0.0, 0.0, -50.0], 60.0, acceptance="centre")
+    ex.start(0.0)
+    with pytest.raises(ValueError, match="needs Agent 2's position"):
+        ex.update(0.0, p1)
+
+
+def test_timed_out_waypoint_payload_is_skipped_or_applied():
+    """MIS_TOUT_PAYLD: the USER_1 item after a waypoint that timed out (60 s after the step) is
+    skipped (0, the literal reading) or applied (1) at the timeout."""
+    items = items_from_local([("waypoint", (10.0, 0.0, -50.0), 5.0, 0.5), ("payload", 150.0),
+                              ("waypoint", (10.0, -10.0, -50.0), 5.0, 0.5)], HOME)
+    far = np.array([0.0, 0.0, -50.0])  # never reaches WP1
+    for mode, kind in (("skip", "payload_skipped"), ("apply", "payload_mass")):
+        ex = MissionExecutor(items, HOME, SLOT1, [0.0, 0.0, -50.0], 60.0, timeout_payload=mode)
+        ex.start(0.0)
+        events = [(k * DT, e) for k in range(6100) for e in ex.update(k * DT, far)[3]]
+        out = [(t, e.value) for t, e in events if e.kind == kind]
+        assert out == [(pytest.approx(60.0, abs=1e-9), 150.0)], mode
+        assert [e.kind for _, e in events].count("timeout") == 1
+
+
+def test_mission_options_map_the_served_parameters():
+    from autopilot.mission import mission_options
+    assert mission_options({"MIS_ACC_MODE": 3.0, "MIS_TOUT_PAYLD": 1.0, "MIS_ACC_RAD": 0.7}) == {
+        "default_radius_m": 0.7, "acceptance": "centre-horizontal", "timeout_payload": "apply"}

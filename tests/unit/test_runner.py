@@ -43,3 +43,22 @@ def test_short_flight_tracks_the_reference(short_tc1):
     # SPEC-NOTES §2; the 15 m waypoint travels as degE7 (one step = 0.56 cm North)
     assert d["r_ref"][-1, 0] == pytest.approx(0.2 * 36 - (2.0 / 225.0) * 216, abs=6e-3)
     assert abs(d["r1"][-1, 0] - d["r_ref"][-1, 0]) < 1.5
+
+
+def test_params_are_checked_and_reach_the_cores(short_tc1):
+    """--param: an unknown name or a value out of range is refused naming it; MPC_USE_HTE = 1
+    changes the flight (the hover-thrust estimate enters the thrust conversion) while the
+    estimate itself is logged either way."""
+    from ground_station.runner import run_params
+    with pytest.raises(ValueError, match="NOPE_PARAM"):
+        run_params(short_tc1, {"NOPE_PARAM": 1.0})
+    with pytest.raises(ValueError, match=r"MIS_ACC_MODE: 7 - outside the allowed range \[0, 3\]"):
+        run_params(short_tc1, {"MIS_ACC_MODE": 7})
+    assert run_params(short_tc1)["MPC_USE_HTE"] == 0.0  # the default (README: Reproduction study)
+    base = run(short_tc1, "l1", 1)
+    hte = run(short_tc1, "l1", 1, params={"MPC_USE_HTE": 1})
+    d0, d1 = base.series.arrays(), hte.series.arrays()
+    assert np.all(np.isfinite(d0["hover_thrust_1"])) and np.all(np.isfinite(d1["hover_thrust_1"]))
+    assert np.max(np.abs(d0["r1"] - d1["r1"])) > 1e-6  # a different flight
+    same = dataclasses.replace(short_tc1, params=(("MPC_USE_HTE", 1.0),))  # the scenario file's way
+    assert np.array_equal(run(same, "l1", 1).series.arrays()["r1"], d1["r1"])

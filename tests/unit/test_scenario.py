@@ -59,3 +59,15 @@ def test_not_json_and_missing_file(tmp_path):
         load_scenario(str(p))
     with pytest.raises(ScenarioError, match="no such scenario"):
         load_scenario(str(tmp_path / "missing.json"))
+
+
+def test_scenario_params_must_be_numbers(tmp_path):
+    doc = json.loads(open(load_scenario("tc1").path).read())
+    doc["params"] = {"MPC_USE_HTE": 1, "MIS_ACC_MODE": 0}
+    p = tmp_path / "ok.json"
+    p.write_text(json.dumps(doc))
+    assert dict(load_scenario(str(p)).params) == {"MPC_USE_HTE": 1.0, "MIS_ACC_MODE": 0.0}
+    doc["params"] = {"MPC_USE_HTE": "on"}
+    p.write_text(json.dumps(doc))
+    with pytest.raises(ScenarioError, match=r"field 'params.MPC_USE_HTE': expected a finite number"):
+        load_scenario(str(p))

@@ -51,7 +51,11 @@ def test_tc1_swing_error_during_the_gust_and_over_the_run(tc1_l1):
     assert true_g > 0.5 and true_r > 1.5  # the run really swings the payload (measured 0.83, 1.91 deg)
     # Measured (seed 1), with the vehicles' still-air aerodynamics taken out of the cable forces
     # and the payload drag in the prediction: gust 0.389 deg RMS, mean +0.378 deg; whole run
-    # 0.268 deg RMS (14 % of the true 1.91 deg), mean +0.056 deg. Without them (ROT_HCOEF,
+    # 0.268 deg RMS (14 % of the true 1.91 deg), mean +0.056 deg; with the IMU noise at the
+    # paper's rates (simulator/truth.py, issue 10 point 7: the 10 ms mean at 0.015 m/s^2, the
+    # filter's SWG_ACC_NSE with it): gust 0.401 / +0.387 deg, run 0.403 deg RMS (21 %), mean
+    # +0.060 deg (SWG_ACC_NSE at 0.015 / sqrt 5 would give 0.288 deg RMS over the run, but
+    # its gate would then reject samples of the noise the filter really sees). Without them (ROT_HCOEF,
     # VEH_DRAG_A*, LOAD_CD = 0: the estimator before issue 10) it was 0.727 / -0.717 deg and
     # 0.701 / -0.362 deg (37 %): the rotors' H force (4.3 N per m/s per vehicle) read as cable
     # pull at up to 2 m/s. What is left in the gust is mostly translational lift: 10 m/s of
@@ -60,9 +64,9 @@ def test_tc1_swing_error_during_the_gust_and_over_the_run(tc1_l1):
     # 6-7 s); in hover ~0.1-0.15 deg is the EKF's attitude error (nav="oracle": 0.1 deg).
     # The run is deterministic (seed 1); other seeds move the whole trace by their EKF attitude
     # errors (seeds 2, 3, 4: run mean +0.42, +0.23, -0.24 deg, gust mean +0.65, +0.56, +0.38 deg).
-    # Bounds: measured x ~1.4 for the gust, x 1.5 for the run RMS, 0.15 deg for the run's mean.
+    # Bounds: measured x ~1.4 for the gust, x 1.25 for the run RMS, 0.15 deg for the run's mean.
     assert rms_g < 0.55
     assert abs(mean_g) < 0.55
-    assert rms_r < 0.40
+    assert rms_r < 0.50
     assert abs(mean_r) < 0.15
-    assert rms_r / true_r < 0.21  # 14 % measured; 37 % before
+    assert rms_r / true_r < 0.26  # 21 % measured; 37 % before
