@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mission_protocol import statustext
+from contract.hil import CMD_INJECT_FAILURE, FAILURE_UNIT_SYSTEM_MOTOR, SIM_COMPONENT
 
 # PX4 custom modes (src/modules/commander/px4_custom_mode.h)
 PX4_MAIN_MODE_AUTO = 4
@@ -38,7 +39,6 @@ PX4_SUB_MODE_AUTO_MISSION = 4
 MODES = {(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION): "AUTO.MISSION",
          (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER): "HOLD"}
 ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (common.xml)
-SIM_COMPONENT = 25  # MAV_COMP_ID_USER1: the simulated hardware on the HIL link (sitl.md)
 MOTORS = 8
 
 # telemetry the GCS link streams: message id -> (name, default interval [us])
@@ -89,8 +89,8 @@ class InjectFailure:
         """The COMMAND_LONG the autopilot forwards on its HIL link (sitl.md): target sysid i + 1,
         component 25; always FAILURE_TYPE_SLOW with param4 = loss (OK and OFF normalised), param5 = 0 (now)."""
         return mavlink.MAVLink_command_long_message(
-            vehicle_instance + 1, SIM_COMPONENT, mavlink.MAV_CMD_INJECT_FAILURE, 0,
-            mavlink.FAILURE_UNIT_SYSTEM_MOTOR, mavlink.FAILURE_TYPE_SLOW, self.motor, self.speed_loss, 0.0, 0.0, 0.0)
+            vehicle_instance + 1, SIM_COMPONENT, CMD_INJECT_FAILURE, 0,
+            FAILURE_UNIT_SYSTEM_MOTOR, mavlink.FAILURE_TYPE_SLOW, self.motor, self.speed_loss, 0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -174,8 +174,9 @@ class CommandHandler:
         if self.params.get("SYS_FAILURE_EN") < 0.5:
             raise Refused(mavlink.MAV_RESULT_DENIED, "Failure injection disabled (SYS_FAILURE_EN 0)")
         unit, ftype, inst, loss, t_act = p[:5]
-        if unit != mavlink.FAILURE_UNIT_SYSTEM_MOTOR:
-            raise Refused(mavlink.MAV_RESULT_UNSUPPORTED, f"failure unit {unit:g} unsupported (101 motor only)")
+        if unit != FAILURE_UNIT_SYSTEM_MOTOR:
+            raise Refused(mavlink.MAV_RESULT_UNSUPPORTED, f"failure unit {unit:g} unsupported "
+                                                  f"({FAILURE_UNIT_SYSTEM_MOTOR} motor only)")
         losses = {mavlink.FAILURE_TYPE_OK: 0.0, mavlink.FAILURE_TYPE_OFF: 1.0, mavlink.FAILURE_TYPE_SLOW: loss}
         if ftype not in losses:
             raise Refused(mavlink.MAV_RESULT_UNSUPPORTED, f"failure type {ftype:g} unsupported (0 OK, 1 OFF, 5 SLOW)")

@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from autopilot import nominal
+from contract import timing
 from autopilot.params import ParamSpec, defaults, table
 
 PARAMS = table(
@@ -77,6 +78,10 @@ PARAMS = table(
               "fraction of the rotor lag ROT_TAU cancelled by a lead on the speed command "
               "(Omega_c = Omega + k tau dOmega/dt); 0 (off) is what the gains were designed for"),
 )
+
+# the lockstep runs one inner step per plant step and DECIMATION of them per formation period
+# (contract/timing.py): the rates' defaults must say the same; checked once, when this loads
+timing.check_rates(PARAMS["MC_RATE_HZ"].default, nominal.PARAMS["FORM_RATE_HZ"].default)
 
 # ---- Figures predicted by the design (rate_control.py docstring), checked by the tests ----
 DESIGN_ROLL_SETTLE_S = 0.42  # s, 2 % settling of a 10 deg roll step, continuous design model
@@ -156,12 +161,3 @@ def accel_config(v: dict[str, float], nominal_values: dict[str, float] | None = 
     if c[AC_TMIN] >= c[AC_TMAX]:
         raise ValueError(f"MPC_THR_MIN ({v['MPC_THR_MIN']}) must be below MPC_THR_MAX ({v['MPC_THR_MAX']})")
     return c
-
-
-def inner_steps_per_period(mc_rate_hz: float, formation_rate_hz: float) -> int:
-    """Number of inner-loop steps in one formation period; error unless it is an integer."""
-    n = mc_rate_hz / formation_rate_hz
-    if n < 1.0 or abs(n - round(n)) > 1e-9:
-        raise ValueError(f"MC_RATE_HZ = {mc_rate_hz} Hz must be an integer multiple of FORM_RATE_HZ = "
-                         f"{formation_rate_hz} Hz (e.g. 500 Hz for 100 Hz)")
-    return int(round(n))

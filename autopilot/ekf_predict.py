@@ -23,6 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
+from contract.frames import quat_to_dcm
 from autopilot.estimator_params import (P_ACC_B_LIM, P_ACC_B_NOISE, P_ACC_NOISE, P_GRAVITY,
                                         P_GYR_B_LIM, P_GYR_B_NOISE, P_GYR_NOISE)
 
@@ -35,23 +36,6 @@ A_BARO_OFS, A_BARO_OK = 7, 8  # m, baro height minus EKF height (tracked); 1.0 o
 A_T_POS, A_T_VEL, A_T_BARO = 9, 10, 11  # s, filter time of the last accepted GNSS pos/vel, last baro
 A_TIME = 12  # s, filter time: sum of the prediction intervals since init
 N_AUX = 13
-
-
-@njit(cache=True)
-def quat_to_dcm(q):
-    """(4,) unit quaternion body->NED -> (3, 3) R with v_NED = R v_body."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    R = np.empty((3, 3))
-    R[0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    R[0, 1] = 2.0 * (x * y - w * z)
-    R[0, 2] = 2.0 * (x * z + w * y)
-    R[1, 0] = 2.0 * (x * y + w * z)
-    R[1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    R[1, 2] = 2.0 * (y * z - w * x)
-    R[2, 0] = 2.0 * (x * z - w * y)
-    R[2, 1] = 2.0 * (y * z + w * x)
-    R[2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return R
 
 
 @njit(cache=True)

@@ -17,10 +17,10 @@ import math
 import numpy as np
 from numba import njit
 
+from contract.frames import quat_to_dcm
 from autopilot.ekf_predict import (A_BARO_OFS, A_BARO_OK, A_T_BARO, A_T_POS, A_T_VEL, A_TIME,
                                    E_BA, E_BG, E_P, E_TH, E_V, N_ERR, X_BA, X_BG, X_P, X_Q, X_V,
-                                   clamp_biases, normalize_quat, quat_mul_into, quat_to_dcm,
-                                   rotvec_to_quat)
+                                   clamp_biases, normalize_quat, quat_mul_into, rotvec_to_quat)
 from autopilot.estimator_params import (P_BARO_GATE, P_BARO_NOISE, P_BARO_TAU, P_GPS_P_D,
                                         P_GPS_P_GATE, P_GPS_P_NE, P_GPS_TOUT, P_GPS_V_D,
                                         P_GPS_V_GATE, P_GPS_V_NE, P_HDG_GATE, P_HEAD_NOISE,

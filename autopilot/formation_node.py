@@ -40,13 +40,13 @@ from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.param_server import ParamServer
 from autopilot.params import parse_assignments
 from autopilot.formation_log import write_record
-from autopilot.step_trace import StepTrace
 from autopilot.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
+from contract.ports import ZENOH_PORT_BASE
+from contract.step_trace import StepTrace
+from contract.timing import DECIMATION, PERIOD_USEC, STEP_USEC
 from autopilot.zenoh_link import (ROLE_FORMATION_1, ROLE_FORMATION_2, SPIN_S, Inbox, ZenohLink, declare_alive,
                                   wait_alive)
 
-PERIOD_USEC = 10_000  # formation period T_s = 0.01 s (SPEC-NOTES §8)
-STEP_USEC = PERIOD_USEC // 5  # plant step, 500 Hz (the trace's step index)
 RESEND_S = 0.1  # s (wall) without the next step's data: publish this node's last outputs again
 NODE_SPIN_S = 0.0  # s, default polling of a wait: data comes ~5 inner steps after the last outputs (block)
 
@@ -107,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--separation", type=float, nargs=3, default=(0.0, 10.0, 0.0), metavar=("N", "E", "D"),
                     help="formation separation gamma_bar = r_1 - r_2 [m, NED]")
     ap.add_argument("--namespace", default="default", help="Zenoh key namespace of this run")
-    ap.add_argument("--zenoh-base-port", type=int, default=7450)
+    ap.add_argument("--zenoh-base-port", type=int, default=ZENOH_PORT_BASE)
     ap.add_argument("--zenoh-router", default=None, help="optional router endpoint (client mode)")
     ap.add_argument("--data-timeout", type=float, default=10.0,
                     help="s of wall time to wait for estimates/reference before saying so")
@@ -189,7 +189,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     print(f"{tag} up: controller {a.controller}, namespace {a.namespace}", file=sys.stderr, flush=True)
     record: list[bytes] | None = [] if a.log else None
-    trace = StepTrace.from_env(f"formation{a.agent}", PERIOD_USEC // STEP_USEC)  # benchmarks/trace_sitl.py (off by default)
+    trace = StepTrace.from_env(f"formation{a.agent}", DECIMATION)  # benchmarks/trace_sitl.py (off by default)
     stamp = 0
     share_missing = False
     share_seen = False

@@ -28,9 +28,9 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.commands import TELEMETRY, SetMessageInterval, px4_custom_mode
 from autopilot.nav_geodesy import reproject_ned
+from contract.frames import quat_to_euler
+from contract.ports import GCS_PORT, HOST, VEHICLE_PORT_BASE
 
-GCS_PORT = 14550  # QGroundControl / MAVProxy default
-LOCAL_PORT_BASE = 18570  # PX4 SITL: autopilot i sends from 18570 + i
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 ACCEPTED_TARGET_COMPONENTS = (0, COMP_ID, mavlink.MAV_COMP_ID_MISSIONPLANNER)  # as PX4's CHECK_SYSID_COMPID_MISSION
 MAX_PEERS = 8  # GCS addresses remembered for telemetry
@@ -61,12 +61,8 @@ class VehicleStatus:
 
 
 def euler_zyx(q) -> tuple[float, float, float]:
-    """Roll, pitch, yaw [rad] (ZYX) of the body -> NED quaternion [w, x, y, z]."""
-    w, x, y, z = (float(c) for c in q)
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    """Roll, pitch, yaw [rad] (ZYX) of the body -> NED quaternion [w, x, y, z] (``contract.frames``)."""
+    return quat_to_euler(np.asarray(q, dtype=np.float64))
 
 
 class GcsLink:
@@ -79,7 +75,7 @@ class GcsLink:
     """
 
     def __init__(self, instance: int, sysid: int, param_server, mission_protocol, commands, bind=None,
-                 gcs=("127.0.0.1", GCS_PORT), *, home=None, log=None):
+                 gcs=(HOST, GCS_PORT), *, home=None, log=None):
         self.instance = int(instance)
         self.sysid = int(sysid)
         self.params = param_server
@@ -90,7 +86,7 @@ class GcsLink:
         self._log_fn = log
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self._sock.bind(tuple(bind) if bind is not None else ("127.0.0.1", LOCAL_PORT_BASE + self.instance))
+            self._sock.bind(tuple(bind) if bind is not None else (HOST, VEHICLE_PORT_BASE + self.instance))
         except OSError as e:
             self._sock.close()
             raise OSError(f"[autopilot {self.instance}] cannot bind the GCS link to {bind}: {e}") from None

@@ -1,7 +1,7 @@
 """The autopilot's side of the MAVLink HIL edge: HIL_SENSOR / HIL_GPS fields -> SI samples,
 and rotor speed commands -> HIL_ACTUATOR_CONTROLS values.
 
-Field orders match ``simulator/hil_codec.py`` (common.xml units: float32 m/s^2, rad/s, gauss,
+Field orders: ``contract.hil`` SENSOR_FIELDS, GPS_FIELDS (as ``simulator/hil_codec.py``) (common.xml units: float32 m/s^2, rad/s, gauss,
 hPa, m, degC; HIL_GPS integers degE7, mm, cm, cm/s, cdeg).
 """
 from __future__ import annotations
@@ -11,9 +11,6 @@ import math
 import numpy as np
 from numba import njit
 
-FLAGS_IMU = 0x3F  # HIL_SENSOR_UPDATED_FLAGS XACC..ZGYRO
-FLAGS_MAG = 0x1C0  # XMAG..ZMAG
-FLAGS_BARO = 0x200  # ABS_PRESSURE
 
 
 def decode_hil_sensor(values) -> dict:

@@ -10,7 +10,7 @@ altitude float32 m relative to home, params float32). Supported commands (sitl.m
 * ``MAV_CMD_DO_CHANGE_SPEED`` (178): param2 = average speed [m/s] of the following legs; the
   reference then moves along a C1 smoothstep 3 s^2 - 2 s^3 of duration distance / speed
   (SPEC-NOTES §2). Speed <= 0 (or no such item): the reference steps (SPEC-NOTES §5).
-* ``MAV_CMD_USER_1`` (31010): payload-mass event, param1 = new payload mass [kg] (0.1..2000),
+* ``MAV_CMD_USER_1`` (31010): payload-mass event, param1 = new payload mass [kg] (``contract.hil`` MASS_MIN_KG..MASS_MAX_KG),
   executed when the waypoint before it was reached (skipped if that waypoint timed out: the
   load is only taken or dropped where the vehicle got to).
 
@@ -28,10 +28,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.nav_geodesy import project_ned, reproject_ned
+from contract.hil import CMD_PAYLOAD_MASS, MASS_MAX_KG, MASS_MIN_KG  # MAV_CMD_USER_1, param1 = payload mass [kg]
 
 CMD_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT  # 16
 CMD_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED  # 178
-CMD_PAYLOAD_MASS = mavlink.MAV_CMD_USER_1  # 31010, sitl.md: param1 = payload mass [kg]
 SUPPORTED_COMMANDS = (CMD_WAYPOINT, CMD_CHANGE_SPEED, CMD_PAYLOAD_MASS)
 
 FRAME_MISSION = mavlink.MAV_FRAME_MISSION  # 2: DO commands (QGroundControl's choice)
@@ -46,7 +46,6 @@ ALT_MIN_M, ALT_MAX_M = 0.0, 1000.0  # relative to home: not below the (flat) hom
 HOLD_MAX_S = 3600.0  # s, one hour
 RADIUS_MAX_M = 100_000.0  # m; tc1 uses 1000 m to make the hold purely timed (sitl.md)
 SPEED_MAX_M_S = 30.0  # m/s, far above what a 170 kg slung formation flies
-MASS_MIN_KG, MASS_MAX_KG = 0.1, 2000.0  # sitl.md: payload mass range
 TIME_EPS_S = 1e-9  # s, tolerance of time comparisons (sums of 0.01 s samples), as reference.py
 _ZERO3 = np.zeros(3)  # read only
 ACCEPTANCE_MODES = ("slot", "horizontal", "centre", "centre-horizontal")  # MIS_ACC_MODE 0..3 (SPEC-NOTES §5)

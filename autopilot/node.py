@@ -39,32 +39,26 @@ import time
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
+from contract import hil, ports  # noqa: E402  (contract.hil sets MAVLINK20 before pymavlink loads)
+from contract.exit_codes import EXIT_LINK_LOST, EXIT_OK  # noqa: E402
+from contract.hil import GPS_FIELDS, SENSOR_FIELDS, Framer, gps_fields, mavlink, sensor_fields  # noqa: E402
+from contract.step_trace import StepTrace  # noqa: E402
+from contract.timing import DECIMATION, PERIOD_USEC, STEP_USEC  # noqa: E402
 from autopilot.commands import Arm, CommandHandler, InjectFailure, SetMode, StartMission  # noqa: E402
 from autopilot.formation_core import FormationCore  # noqa: E402
 from autopilot.gcs_link import GcsLink, VehicleStatus  # noqa: E402
 from autopilot.hil_decode import decode_hil_gps  # noqa: E402
-from autopilot.hil_wire import (GPS_FIELDS, SENSOR, SENSOR_FIELDS, Framer, HilFrames, gps_fields,  # noqa: E402
-                                sensor_fields)
+from autopilot.hil_wire import HilFrames  # noqa: E402
 from autopilot.messages import Estimate, Reference, Setpoint  # noqa: E402
-from autopilot.mission import CMD_PAYLOAD_MASS, MissionExecutor, mission_options  # noqa: E402
+from autopilot.mission import MissionExecutor, mission_options  # noqa: E402
 from autopilot.mission_protocol import MissionProtocol  # noqa: E402
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
 from autopilot.param_server import ParamServer  # noqa: E402
 from autopilot.params import parse_assignments  # noqa: E402
-from autopilot.step_trace import StepTrace  # noqa: E402
 from autopilot.vehicle import VehicleAutopilot, vehicle_options  # noqa: E402
 from autopilot.zenoh_link import ZenohLink, declare_alive, wait_alive  # noqa: E402
 
-SIM_COMPONENT = 25  # MAV_COMP_ID_USER1: the simulated hardware on the HIL link
-SENSOR_ID = SENSOR.id
-ARMED_FLAGS = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED  # HIL_ACTUATOR_CONTROLS.mode
-LOCKSTEP = 1  # HIL_ACTUATOR_CONTROLS.flags: HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
-FORMATION_DECIMATION = 5  # HIL steps per formation step (500 Hz / 100 Hz)
-STEP_USEC = 2000
-PERIOD_USEC = FORMATION_DECIMATION * STEP_USEC  # formation period T_s = 10 ms
+SENSOR_ID = hil.SENSOR.id
 # phases of the loop, timed per HIL step: waiting for (and parsing) the simulator's messages,
 # estimator, the formation step (every 5th: ground station, mission, Zenoh), control and reply
 PHASES = ("wait_hil", "estimator", "formation", "control_reply")
@@ -94,8 +88,8 @@ class HilClient:
                 time.sleep(0.05)
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.sock.setblocking(False)
-        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=mavlink.MAV_COMP_ID_AUTOPILOT1)
-        self.framer = Framer(sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)  # one sequence for both packers
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=hil.AUTOPILOT_COMPONENT)
+        self.framer = Framer(sysid, hil.AUTOPILOT_COMPONENT)  # one sequence for both packers
         self.frames = HilFrames()
         self.tag = tag
         self.timeout_s = timeout_s
@@ -195,7 +189,7 @@ class Node:
         self.missions = MissionProtocol()
         self.commands = CommandHandler(self.params, self.missions)
         self.gcs = GcsLink(self.i, self.agent, self.params, self.missions, self.commands,
-                           bind=(a.host, a.local_port if a.local_port else 18570 + self.i),
+                           bind=(a.host, a.local_port if a.local_port else ports.VEHICLE_PORT_BASE + self.i),
                            gcs=(a.gcs_host, a.gcs_port), home=self.origin)
         values = {"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]}
         fc = FormationCore("baseline", values)
@@ -330,12 +324,13 @@ class Node:
         if self.gps is not None and self.gps[0] == t_us:
             ap.on_gps(t, decode_hil_gps(self.gps[1]))
         t1 = time.perf_counter()
-        formation = k % FORMATION_DECIMATION == 0
+        formation = k % DECIMATION == 0
         if formation:
             self._formation_step(t_us, t)
         t2 = time.perf_counter()
         ap.control_hil(t, self.omega_max, self.controls)
-        self.hil.send_bytes(self.hil.framer.actuator_controls(t_us, self.controls, LOCKSTEP, ARMED_FLAGS))
+        self.hil.send_bytes(self.hil.framer.frame(hil.CONTROLS, hil.controls_payload(t_us, self.controls, hil.LOCKSTEP,
+                                                                                   hil.ARMED_MODE)))
         self.steps += 1
         t3 = time.perf_counter()
         if formation:  # while the simulator integrates: what the lockstep does not wait for
@@ -437,7 +432,7 @@ class Node:
                 if ev.kind == "payload_mass":
                     self.mission_payload_kg = ev.value
                     self.hil.send(mavlink.MAVLink_command_long_message(
-                        self.agent, SIM_COMPONENT, CMD_PAYLOAD_MASS, 0, ev.value, 0, 0, 0, 0, 0, 0))
+                        self.agent, hil.SIM_COMPONENT, hil.CMD_PAYLOAD_MASS, 0, ev.value, 0, 0, 0, 0, 0, 0))
                     self.log(f"item {ev.seq}: payload mass {ev.value:.1f} kg (forwarded to the simulator)")
                 elif ev.kind == "reached":
                     self.gcs.mission_item_reached(ev.seq)
@@ -474,7 +469,7 @@ class Node:
         return self.agent2_position
 
     def run(self) -> int:
-        self.hil = HilClient(self.a.hil_host, self.a.hil_port if self.a.hil_port else 4560 + self.i, self.agent,
+        self.hil = HilClient(self.a.hil_host, self.a.hil_port if self.a.hil_port else ports.HIL_PORT_BASE + self.i, self.agent,
                              self.a.link_timeout, self.tag, self.a.spin_us * 1e-6)
         self.log(f"connected to the simulator; GCS link on udp {self.gcs.address[0]}:{self.gcs.address[1]}")
         self.wait_ready()
@@ -523,14 +518,16 @@ class Node:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--instance", type=int, choices=(0, 1), required=True, help="vehicle instance (sysid = instance + 1)")
-    ap.add_argument("--hil-host", default="127.0.0.1")
-    ap.add_argument("--hil-port", type=int, default=0, help="simulator TCP port (default 4560 + instance)")
-    ap.add_argument("--host", default="127.0.0.1", help="local address of the GCS link")
-    ap.add_argument("--local-port", type=int, default=0, help="local UDP port (default 18570 + instance)")
-    ap.add_argument("--gcs-host", default="127.0.0.1")
-    ap.add_argument("--gcs-port", type=int, default=14550)
+    ap.add_argument("--hil-host", default=ports.HOST)
+    ap.add_argument("--hil-port", type=int, default=0,
+                    help=f"simulator TCP port (default {ports.HIL_PORT_BASE} + instance)")
+    ap.add_argument("--host", default=ports.HOST, help="local address of the GCS link")
+    ap.add_argument("--local-port", type=int, default=0,
+                    help=f"local UDP port (default {ports.VEHICLE_PORT_BASE} + instance)")
+    ap.add_argument("--gcs-host", default=ports.HOST)
+    ap.add_argument("--gcs-port", type=int, default=ports.GCS_PORT)
     ap.add_argument("--namespace", default="default", help="Zenoh key namespace of this run")
-    ap.add_argument("--zenoh-base-port", type=int, default=7450)
+    ap.add_argument("--zenoh-base-port", type=int, default=ports.ZENOH_PORT_BASE)
     ap.add_argument("--zenoh-router", default=None)
     ap.add_argument("--home", type=float, nargs=3, default=(455026000, 91560000, 122.0),
                     metavar=("LAT_E7", "LON_E7", "ALT_M"), help="mission home = shared local NED origin")
@@ -565,10 +562,10 @@ def main(argv=None) -> int:
         return node.run()
     except KeyboardInterrupt:
         node.log(f"stopped by signal after {node.steps} steps")
-        return 0
+        return EXIT_OK
     except LinkLost as e:
         node.log(f"link lost: {e}")
-        return 4
+        return EXIT_LINK_LOST
     finally:
         node.close()
 

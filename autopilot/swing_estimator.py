@@ -49,7 +49,7 @@ import math
 import numpy as np
 from numba import njit
 
-from autopilot.ekf_predict import quat_to_dcm
+from contract.frames import quat_to_dcm
 from autopilot.nominal import G_NOMINAL, PARAMS as NOMINAL, rotor_positions
 from autopilot.params import ParamSpec, table
 from autopilot.pointmass_model import offset_jet, payload_position, swing_angle

@@ -31,7 +31,8 @@ from autopilot.ekf_update import fuse_baro, fuse_mag_heading
 from autopilot.estimator import Estimator
 from autopilot import hover_thrust as hte
 from autopilot.hover_thrust import hte_sample, scaled_accel_setpoint, thrust_scale, thrust_up_fraction, vertical_acceleration
-from autopilot.hil_decode import (FLAGS_BARO, FLAGS_IMU, FLAGS_MAG, SM_ACCEL, SM_GYRO, SM_MAG,
+from contract.hil import FLAG_ABS_PRESSURE, FLAGS_IMU, FLAGS_MAG
+from autopilot.hil_decode import (SM_ACCEL, SM_GYRO, SM_MAG,
                                   SM_PRESSURE, SM_SIZE, SM_TEMPERATURE, decode_hil_sensor_into,
                                   encode_actuator_controls_into)
 from autopilot.nav_geodesy import baro_altitude
@@ -79,7 +80,7 @@ def _sensor_core(flags, run_est, dt, buf, x, P, aux, status, work, prm, blk, rho
     this sample did not set one.
     """
     ratio = -1.0
-    if flags & FLAGS_BARO and rho_comp:  # thrust ~ rho Omega^2: B = B0 rho / rho_ref
+    if flags & FLAG_ABS_PRESSURE and rho_comp:  # thrust ~ rho Omega^2: B = B0 rho / rho_ref
         rho = buf[V_SAMPLE + SM_PRESSURE] / (R_AIR * buf[V_SAMPLE + SM_TEMPERATURE])
         ratio = rho / rho_ref
         for i in range(4 * N_ROT):
@@ -100,7 +101,7 @@ def _sensor_core(flags, run_est, dt, buf, x, P, aux, status, work, prm, blk, rho
             buf[V_ACC_SUM + i] += buf[V_ACCEL + i] - x[X_BA + i]
     if flags & FLAGS_MAG:
         fuse_mag_heading(x, P, status, buf[V_MAG:V_MAG + 3], prm)
-    if flags & FLAGS_BARO:
+    if flags & FLAG_ABS_PRESSURE:
         fuse_baro(x, P, aux, status, baro_altitude(buf[V_SAMPLE + SM_PRESSURE]), prm)
     return ratio
 
@@ -252,7 +253,7 @@ class VehicleAutopilot:
         b = self._buf
         if fields_updated & FLAGS_MAG:
             b[V_SAMPLE + SM_MAG:V_SAMPLE + SM_MAG + 3] = sample["mag"]
-        if fields_updated & FLAGS_BARO:
+        if fields_updated & FLAG_ABS_PRESSURE:
             b[V_SAMPLE + SM_PRESSURE] = sample["pressure"]
             b[V_SAMPLE + SM_TEMPERATURE] = sample["temperature"]
         if fields_updated & FLAGS_IMU:
@@ -280,7 +281,7 @@ class VehicleAutopilot:
                                      est.status, est._work, est.prm, self._ctl, self._rho_ref, self._rho_comp)
         if fields_updated & FLAGS_MAG:
             self._mag = self._mag_held
-        if fields_updated & FLAGS_BARO:
+        if fields_updated & FLAG_ABS_PRESSURE:
             self._pressure = float(self._buf[V_SAMPLE + SM_PRESSURE])
             if self._rho_comp:
                 self.density_ratio = ratio

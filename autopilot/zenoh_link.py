@@ -17,12 +17,13 @@ import time
 import zenoh
 
 from autopilot.messages import PREFIX, VERSION, MessageError, key
+from contract.ports import HOST, N_ZENOH_PEERS
 
-N_PROCESSES = 5
+N_PROCESSES = N_ZENOH_PEERS  # Zenoh peers of a run; peer `role` listens on base_port + role
 ROLE_AUTOPILOT_1, ROLE_AUTOPILOT_2, ROLE_FORMATION_1, ROLE_FORMATION_2, ROLE_GROUND = range(N_PROCESSES)
 
 
-def zenoh_config(role: int, base_port: int, router: str | None = None, host: str = "127.0.0.1") -> zenoh.Config:
+def zenoh_config(role: int, base_port: int, router: str | None = None, host: str = HOST) -> zenoh.Config:
     """The Zenoh configuration of process ``role`` (see the module docstring)."""
     if router:
         cfg = {"mode": "client", "connect": {"endpoints": [router]},

@@ -15,7 +15,8 @@ import tempfile
 from pathlib import Path
 
 from ground_station.scenario import load_scenario
-from ground_station.sitl import PROCESS_NAMES, run_sitl
+from contract.ports import PROCESS_NAMES
+from ground_station.sitl import run_sitl
 
 
 def report(out: Path, top: int) -> None:

@@ -1,7 +1,7 @@
 """Where one lockstep period's wall time goes, across the processes of `slung sitl` (issue 6).
 
 Runs the SITL of a scenario (tc1, l1) with ``SLUNG_TRACE_STEPS``/``SLUNG_TRACE_DIR`` set
-(``autopilot/step_trace.py``): the simulator, both autopilots and both formation nodes stamp a
+(``contract/step_trace.py``): the simulator, both autopilots and both formation nodes stamp a
 window of steps with ``time.perf_counter()`` (one monotonic clock for all processes). Prints,
 per step of the 10 ms formation period (k mod 5, 0 = the formation step), the median of each
 hop of the critical path over the window, then the event timeline of one formation period.
@@ -15,12 +15,12 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from autopilot.step_trace import ENV_DIR, ENV_STEPS
-from ground_station.runner import FORMATION_DECIMATION as PERIOD  # plant steps per formation period
+from contract.step_trace import ENV_DIR, ENV_STEPS
+from contract.timing import DECIMATION as PERIOD  # plant steps per formation period
+from contract.timing import STEP_S  # s, plant step (500 Hz; the traces are indexed by it)
 from ground_station.scenario import load_scenario
 from ground_station.sitl import run_sitl
 
-STEP_S = 0.002  # s, plant step (500 Hz; the traces are indexed by it)
 
 
 def _load(folder: Path) -> dict:

@@ -2,6 +2,7 @@
 FROM python:3.11-slim
 WORKDIR /app
 COPY pyproject.toml README.md ./
+COPY contract ./contract
 COPY autopilot ./autopilot
 COPY simulator ./simulator
 COPY ground_station ./ground_station

@@ -1,3 +1,3 @@
 """What the user holds: the ``slung`` CLI, mission files, MAVLink client, runners, reports."""
 
-import simulator  # noqa: E402,F401  first: keys numba's cache folder before numba is imported
+import contract  # noqa: F401  first: keys numba's cache folder before numba is imported

@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from contract import ports
+
 DEFAULT_SEED = 1
 
 
@@ -214,7 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=0.0, help="sim/wall time ratio (0: as fast as possible)")
     p.add_argument("--realtime", action="store_true", help="same as --speed 1")
     p.add_argument("--port-offset", type=int, default=0,
-                   help="add this to every default port (4560+i, 14550, 18570+i; Zenoh 7450 + 10 x offset)")
+                   help=f"add this to every default port ({ports.HIL_PORT_BASE}+i, {ports.GCS_PORT}, "
+                        f"{ports.VEHICLE_PORT_BASE}+i; Zenoh {ports.ZENOH_PORT_BASE} + "
+                        f"{ports.ZENOH_OFFSET_STRIDE} x offset)")
     p.add_argument("--profile", action="store_true",
                    help="run every process under cProfile: OUT/profile/<process>.prof (slower)")
     p.set_defaults(func=cmd_sitl)

@@ -31,11 +31,11 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from contract.hil import CMD_INJECT_FAILURE, FAILURE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR
+from contract.ports import GCS_PORT, HOST, VEHICLE_PORT_BASE
 from ground_station.mission_io import MissionItem
 
-GCS_HOST = "127.0.0.1"
-GCS_PORT = 14550  # PX4 SITL convention (shared/CLI.md)
-VEHICLE_PORT_BASE = 18570  # autopilot i sends from 18570 + i (sitl.md)
+GCS_HOST = HOST
 GCS_SYSID = 255  # ground stations' customary system id
 GCS_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 AUTOPILOT_COMPID = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
@@ -48,9 +48,8 @@ COMMAND_RETRIES = 5
 HEARTBEAT_PERIOD_S = 1.0  # GCS heartbeat rate 1 Hz (mavlink.io heartbeat service)
 STATUSTEXT_KEEP = 20  # last STATUSTEXT lines kept per vehicle
 SWING_VALUE_NAME = "SWING"  # NAMED_VALUE_FLOAT with the estimated swing angle [rad], if a vehicle sends it
-MAV_CMD_INJECT_FAILURE = mavlink.MAV_CMD_INJECT_FAILURE  # 420
-FAILURE_UNIT_SYSTEM_MOTOR = 101
-FAILURE_TYPE_SLOW = 5
+MAV_CMD_INJECT_FAILURE = CMD_INJECT_FAILURE  # 420
+FAILURE_TYPE_SLOW = FAILURE_SLOW  # 5
 ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 to force (common.xml)
 PX4_CUSTOM_MAIN_MODE_AUTO = 4  # PX4 px4_custom_mode.h
 PX4_CUSTOM_SUB_MODE_AUTO_MISSION = 4

@@ -40,10 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
+from contract.hil import CMD_PAYLOAD_MASS as MAV_CMD_USER_1  # 31010: payload-mass event, param1 = mass [kg]
+
 # --- MAVLink numbers (common.xml) used here -------------------------------------------------
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_DO_CHANGE_SPEED = 178
-MAV_CMD_USER_1 = 31010  # payload-mass event, param1 = new payload mass [kg] (sitl.md)
 MAV_FRAME_GLOBAL = 0
 MAV_FRAME_MISSION = 2
 MAV_FRAME_GLOBAL_RELATIVE_ALT = 3

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from contract.hil import N_SENSOR_VALUES, payload_mass_kg
+from contract.timing import DECIMATION  # plant steps per formation step: 500 Hz / 100 Hz
 from autopilot import pointmass_model as pm
 from autopilot.formation_core import (B_OUT, B_RES, FormationNodeCore, pair_arguments, pair_finish,
                                       pair_kernel)
@@ -35,14 +37,13 @@ from ground_station.indicators import compute_indicators
 from ground_station.mission_build import build_items, default_home
 from ground_station.scenario import Scenario
 from ground_station.timeseries import C_HTE, TimeSeries, write_closed_loop_row
-from simulator.hil_codec import (N_SENSOR_VALUES, decode_actuator_controls_pair, encode_hil_gps,
+from simulator.hil_codec import (decode_actuator_controls_pair, encode_hil_gps,
                                  encode_hil_sensor_pair)
 from simulator.trim import hover_trim
 from simulator.truth import TRUTH, Truth
 from simulator.wind import Gust, WindField
 from simulator.world import World
 
-FORMATION_DECIMATION = 5  # plant steps per formation step: 500 Hz / 100 Hz
 
 
 @dataclass
@@ -166,7 +167,7 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     faults = list(s.faults)
     events: list = []
     n_steps = int(round(s.duration_s / truth.dt))
-    series = TimeSeries(n_steps // FORMATION_DECIMATION + 2)
+    series = TimeSeries(n_steps // DECIMATION + 2)
     radius = float(truth.rotor_radius)
     r_ref, v_ref = ref0.copy(), np.zeros(3)
     node1, node2 = nodes
@@ -196,7 +197,7 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
         ap2.on_hil_sensor(t, sensor_2, flags_2)
         if gnss_2:
             ap2.on_gps(t, decode_hil_gps(encode_hil_gps(frames[1])[1]))
-        if k % FORMATION_DECIMATION == 0:
+        if k % DECIMATION == 0:
             # --- scheduled faults (the physical side; the SITL injects them over MAVLink) ---
             while faults and faults[0].t_s <= t + 1e-9:
                 f = faults.pop(0)
@@ -214,7 +215,9 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
                 agent2_prev = s2["position"]
             for ev in mission_events:
                 if ev.kind == "payload_mass":
-                    plant.set_payload_mass(ev.value)  # the simulator's side of MAV_CMD_USER_1
+                    # the simulator's side of MAV_CMD_USER_1: the mass its handler applies to the
+                    # float32 param1 (contract.hil.payload_mass_kg), so both runs fly the same plant
+                    plant.set_payload_mass(payload_mass_kg(ev.value))
                     events.append((t, f"item {ev.seq}: payload mass {ev.value:.0f} kg"))
                     if mass_ff:  # FORM_MASS_FF: the formation nodes read it from the Reference
                         node1.set_payload_mass(ev.value)

@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from contract.hil import MASS_MAX_KG, MASS_MIN_KG
+
 MISSION_DIR = Path(__file__).resolve().parent.parent / "mission_files"
 FORMAT = "slung-scenario"
 VERSION = 1
@@ -145,7 +147,7 @@ def load_scenario(name: str) -> Scenario:
         name=str(r.get(doc, "name", "")), description=str(r.get(doc, "description", "", required=False, default="")),
         path=str(path), stop=stop,
         duration_s=r.number(doc, "duration_s", "", 0.01, 7200.0),
-        payload_mass_kg=r.number(doc, "payload_mass_kg", "", 0.1, 2000.0),
+        payload_mass_kg=r.number(doc, "payload_mass_kg", "", MASS_MIN_KG, MASS_MAX_KG),
         separation_ned_m=r.vector(doc, "formation_separation_ned_m", "", -29.0, 29.0),
         start_reference_ned_m=r.vector(doc, "start_reference_ned_m", "", -1e5, 1e5),
     )
@@ -175,7 +177,7 @@ def load_scenario(name: str) -> Scenario:
             r.fail("reference.waypoints", "expected a non-empty list")
         kw["waypoints"] = tuple(
             Waypoint(r.vector(wp, "ned_m", f"reference.waypoints[{j}]", -1e5, 1e5),
-                     r.number(wp, "payload_mass_kg", f"reference.waypoints[{j}]", 0.1, 2000.0))
+                     r.number(wp, "payload_mass_kg", f"reference.waypoints[{j}]", MASS_MIN_KG, MASS_MAX_KG))
             for j, wp in enumerate(wps))
         kw["acceptance_radius_m"] = r.number(ref, "acceptance_radius_m", "reference", 0.01, 100.0)
         kw["hold_s"] = r.number(ref, "hold_s", "reference", 0.0, 600.0)

@@ -28,18 +28,18 @@ from pathlib import Path
 
 import numpy as np
 
+from contract.frames import euler_to_quat
+from contract.timing import DECIMATION  # plant steps per setpoint update: 500 Hz / 100 Hz (as the runner)
 from autopilot.hil_decode import decode_hil_gps, decode_hil_sensor, encode_actuator_controls
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.vehicle import VehicleAutopilot
 from ground_station.scenario import MISSION_DIR, ScenarioError
 from simulator import layout
 from simulator.dynamics import AUX_SIZE, derivative
-from simulator.frames import euler_to_quat
 from simulator.hil_codec import decode_actuator_controls, encode_hil_gps, encode_hil_sensor
 from simulator.truth import TRUTH, Truth, plant_record
 from simulator.world import World
 
-FORMATION_DECIMATION = 5  # plant steps per setpoint update: 500 Hz / 100 Hz (as the runner)
 HOLD_DEFAULT = ((0.0, 0.0, -20.0), (0.0, 100.0, -20.0))  # m NED: vehicle 1 tested, vehicle 2 far East
 _SPEED_SCALE = 100.0  # rad/s per unknown of the trim solver (conditioning)
 
@@ -167,7 +167,7 @@ class Lockstep:
                 ap.on_sensor(t, decode_hil_sensor(values), flags)
                 if frames[i]["gnss_updated"]:
                     ap.on_gps(t, decode_hil_gps(encode_hil_gps(frames[i])[1]))
-            if guidance is not None and self.k % FORMATION_DECIMATION == 0:
+            if guidance is not None and self.k % DECIMATION == 0:
                 guidance(self, t)
             if on_step is not None:
                 on_step(self, t)
@@ -332,7 +332,7 @@ def run_single(s: SingleScenario, truth: Truth = TRUTH, nav: str = "ekf") -> Sin
     rows = []
 
     def log(sim_, t):
-        if sim_.k % FORMATION_DECIMATION == 0:
+        if sim_.k % DECIMATION == 0:
             est = sim_.autopilots[0].estimator
             rows.append((t, *sim_.plant.position(0), *sim_.plant.velocity(0), *est.position, *est.velocity,
                          *sim_.autopilots[0].a_sp))

@@ -33,28 +33,28 @@ import sys
 import threading
 import time
 import uuid
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import zenoh
 
 from autopilot.messages import Estimate, Reference, Setpoint
-from autopilot import numba_source_files
 from autopilot.formation_log import read_record
 from autopilot.messages import key
 from autopilot.param_server import ParamServer
 from autopilot.zenoh_link import ROLE_GROUND, ZenohLink, wait_alive
+from contract.exit_codes import EXIT_LINK_LOST
+from contract.frames import quat_to_euler
+from contract.numba_cache import numba_source_files
+from contract.ports import HOST, N_VEHICLES, N_ZENOH_PEERS, PROCESS_NAMES, Ports
 from ground_station.indicators import compute_indicators
 from ground_station.mavlink_client import GroundStation
 from ground_station.mission_build import build_items, default_home
 from ground_station.scenario import Scenario
 from ground_station.timeseries import COLUMN_NAMES, SLICES, TimeSeries
 
-PERIOD_USEC = 10_000
 PR_SET_PDEATHSIG = 1  # linux/prctl.h
 EXTRA_ARGS_ENV = "SLUNG_SITL_EXTRA_ARGS"
-PROCESS_NAMES = ("simulator", "autopilot1", "autopilot2", "formation1", "formation2")
 
 
 # ``python -c PROFILE_WRAPPER OUT.prof MODULE ARGS...``: runs MODULE as ``python -m`` would, under
@@ -79,25 +79,6 @@ class SitlError(RuntimeError):
     pass
 
 
-@dataclass
-class Ports:
-    offset: int = 0
-
-    def sim(self, i):
-        return 4560 + i + self.offset
-
-    def local(self, i):
-        return 18570 + i + self.offset
-
-    @property
-    def gcs(self):
-        return 14550 + self.offset
-
-    @property
-    def zenoh(self):
-        return 7450 + 10 * self.offset
-
-
 def world_config(s: Scenario, seed: int, ports: Ports, duration_s: float | None, speed: float) -> dict:
     """The simulator's world file for scenario ``s`` (``simulator/world_config.py``)."""
     g = np.array(s.separation_ned_m)
@@ -113,7 +94,7 @@ def world_config(s: Scenario, seed: int, ports: Ports, duration_s: float | None,
     return {"format": "slung-sitl-world", "version": 1, "seed": seed, "duration_s": duration_s,
             "payload_mass_kg": s.payload_mass_kg,
             "start_positions_ned_m": [list(ref0 + 0.5 * g), list(ref0 - 0.5 * g)], "wind": wind,
-            "link": {"host": "127.0.0.1", "ports": [ports.sim(0), ports.sim(1)], "start_timeout_s": 120.0,
+            "link": {"host": HOST, "ports": [ports.sim(0), ports.sim(1)], "start_timeout_s": 120.0,
                      "link_timeout_s": 30.0},
             "speed": speed}
 
@@ -330,10 +311,7 @@ def _series(truth_csv: Path, rec: Recorder, slots) -> TimeSeries:
             if e is not None:
                 out[SLICES[f"r{i}_est"]] = e.position
                 out[SLICES[f"v{i}_est"]] = e.velocity
-                w, x, y, z = e.quat
-                out[SLICES[f"att{i}_est"]] = (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-                                              math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
-                                              math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+                out[SLICES[f"att{i}_est"]] = quat_to_euler(np.asarray(e.quat, dtype=np.float64))
                 out[SLICES[f"hover_thrust_{i}"]] = e.hover_thrust
                 out[SLICES[f"hte_ratio_{i}"]] = e.hte_test_ratio
                 out[SLICES[f"hte_innov_{i}"]] = e.hte_innov
@@ -347,7 +325,6 @@ def _series(truth_csv: Path, rec: Recorder, slots) -> TimeSeries:
     return ts
 
 
-EXIT_LINK_LOST = 4  # autopilot/node.py and simulator/hil_server.py: a link was lost or closed
 END_GRACE_S = 10.0  # s an autopilot's "link lost" may precede the simulator's normal exit (it closes the
 #                     links first, then writes truth.csv: a long run takes a few seconds)
 
@@ -385,17 +362,18 @@ def busy_ports(ports: Ports) -> list[str]:
     """The run's loopback ports that something else holds: TCP 4560+off+i (simulator) and
     7450+10 off+j (Zenoh, j = 0..4), UDP 18570+off+i (autopilots) and 14550+off (GCS)."""
     import socket
-    wanted = [("tcp", ports.sim(i)) for i in (0, 1)] + [("tcp", ports.zenoh + j) for j in range(5)] \
-        + [("udp", ports.local(i)) for i in (0, 1)] + [("udp", ports.gcs)]
+    vehicles = range(N_VEHICLES)
+    wanted = [("tcp", ports.sim(i)) for i in vehicles] + [("tcp", ports.zenoh + j) for j in range(N_ZENOH_PEERS)] \
+        + [("udp", ports.local(i)) for i in vehicles] + [("udp", ports.gcs)]
     busy = []
     for proto, port in wanted:
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM if proto == "tcp" else socket.SOCK_DGRAM) as so:
             if proto == "tcp":  # as the servers bind (TIME_WAIT of a previous run is no obstacle)
                 so.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             try:
-                so.bind(("127.0.0.1", port))
+                so.bind((HOST, port))
             except OSError:
-                busy.append(f"{proto} 127.0.0.1:{port}")
+                busy.append(f"{proto} {HOST}:{port}")
     return busy
 
 
@@ -583,7 +561,7 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                 print(f"[sitl] 5 processes up in {startup_s:.1f} s; namespace {namespace}", file=sys.stderr)
             if serve:
                 gcs.close()  # the port is the outside ground station's now (QGC, MAVProxy, a script)
-                print(f"[sitl] serving: ground stations on udp 127.0.0.1:{ports.gcs}; Ctrl-C stops", file=sys.stderr,
+                print(f"[sitl] serving: ground stations on udp {HOST}:{ports.gcs}; Ctrl-C stops", file=sys.stderr,
                       flush=True)
                 while _outcome(procs, started=True) is None:
                     procs.wait_change(0.05)

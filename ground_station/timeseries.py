@@ -9,10 +9,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from contract.frames import quat_to_euler
 from simulator import layout
 from simulator.atmosphere import isa
 from simulator.dynamics import AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_THRUST
-from simulator.frames import quat_to_euler
 from simulator.rotor import ideal_hover_power
 from autopilot.pointmass_model import swing_angle, swing_rate
 

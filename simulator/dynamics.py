@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from simulator.atmosphere import G0, gravity_wgs84, isa
-from simulator.frames import quat_to_dcm
+from contract.frames import quat_to_dcm
 from simulator.layout import (N_ROTORS, N_VEHICLES, PAYLOAD_POS, PAYLOAD_VEL, POS, QUAT, RATE,
                               ROTOR, STATE_SIZE, VEHICLE_SIZE, VEL)
 from simulator.rotor import rotor_loads

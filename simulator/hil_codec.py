@@ -18,12 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-# order of the float32 HIL_SENSOR values
-SENSOR_FIELDS = ("xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag",
-                 "abs_pressure", "diff_pressure", "pressure_alt", "temperature")
-N_SENSOR_VALUES = 13  # len(SENSOR_FIELDS)
-GPS_FIELDS = ("lat", "lon", "alt", "eph", "epv", "vel", "vn", "ve", "vd", "cog", "fix_type",
-              "satellites_visible")
+from contract.hil import N_SENSOR_VALUES  # the values' order: contract.hil.SENSOR_FIELDS, GPS_FIELDS (pymavlink's)
 
 
 def _clip_int(v: float, lo: int, hi: int) -> int:
@@ -32,7 +27,7 @@ def _clip_int(v: float, lo: int, hi: int) -> int:
 
 def encode_hil_sensor(frame) -> tuple[int, np.ndarray, int]:
     """(time_usec, float32 values in SENSOR_FIELDS order, fields_updated) of one sensor frame."""
-    v = np.empty(len(SENSOR_FIELDS), dtype=np.float32)
+    v = np.empty(N_SENSOR_VALUES, dtype=np.float32)
     v[0:3] = frame["accel"]
     v[3:6] = frame["gyro"]
     v[6:9] = frame["mag"]

@@ -1,16 +1,13 @@
-"""The simulator's side of one MAVLink HIL link (TCP, MAVLink 2): framing of what it sends
-(byte-identical to pymavlink's pack), parsing of what it receives (a fast path for
-HIL_ACTUATOR_CONTROLS, pymavlink for everything else, resynchronising after bad bytes), and
-the run's end as an exception with an exit code. The lockstep around it is
-``simulator/hil_server.py``; the autopilot's side is ``autopilot/hil_wire.py`` (the two
-packages may not import each other).
+"""The simulator's side of one MAVLink HIL link (TCP, MAVLink 2): the connection, parsing of
+what it receives (a fast path for HIL_ACTUATOR_CONTROLS, pymavlink for everything else,
+resynchronising after bad bytes), and the run's end as an exception with an exit code. The
+wire format (framing, payloads, ids) is ``contract/hil.py``, shared with the autopilot; the
+lockstep around this link is ``simulator/hil_server.py``.
 """
 from __future__ import annotations
 
-import os
 import select
 import socket
-import struct
 import sys
 import time
 from collections import deque
@@ -18,17 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-from pymavlink.generator.mavcrc import x25crc  # noqa: E402
+from contract.exit_codes import EXIT_LINK_LOST
+from contract.hil import CONTROLS, HEADER_LEN, CRC_LEN, SIM_COMPONENT, STX_V1, STX_V2, Framer, controls_fields, \
+    frame_crc_ok, mavlink
 
-from simulator.hil_codec import encode_hil_gps  # noqa: E402
-
-EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_START, EXIT_LINK, EXIT_PLANT = 0, 1, 2, 3, 4, 5
-SIM_COMPID = mavlink.MAV_COMP_ID_USER1  # 25: the simulated hardware
 MAX_BAD_DATA_LINES = 10  # bad-data log lines per link; later ones are only counted
 RECV_BYTES = 65536
-MAGIC = (0xFD, 0xFE)  # MAVLink 2, MAVLink 1 frame starts
+MAGIC = (STX_V2, STX_V1)  # MAVLink 2, MAVLink 1 frame starts
 STALL_S = 0.05  # s, a partial frame held this long while its link is quiet is a false start
 
 
@@ -44,53 +37,12 @@ class RunEnd(Exception):
         self.code, self.reason = code, reason
 
 
-# ---------------------------------------------------------------------- MAVLink 2 framing
-_V2_HEADER = struct.Struct("<BBBBBBBHB")
-_U64 = struct.Struct("<Q")
-_SENSOR_TAIL = struct.Struct("<IB")  # fields_updated, id
-_GPS = struct.Struct("<QiiiHHHhhhHBBBH")
-_CRC = struct.Struct("<H")
-
-
-class Framer:
-    """MAVLink 2 frames of one sender, byte-identical to pymavlink's ``MAVLink_message.pack``
-    (unsigned, incompat/compat flags 0, trailing zero bytes of the payload trimmed)."""
-
-    def __init__(self, sysid: int, compid: int):
-        self.sysid, self.compid, self.seq = sysid, compid, 0
-
-    def frame(self, msg_class, payload: bytes) -> bytes:
-        body = payload.rstrip(b"\0") or b"\0"
-        mid = msg_class.id
-        head = _V2_HEADER.pack(0xFD, len(body), 0, 0, self.seq, self.sysid, self.compid, mid & 0xFFFF, mid >> 16)
-        self.seq = (self.seq + 1) & 0xFF
-        crc = x25crc(head[1:] + body + bytes((msg_class.crc_extra,))).crc
-        return head + body + _CRC.pack(crc)
-
-
-def sensor_payload(time_usec: int, values: np.ndarray, fields_updated: int) -> bytes:
-    """HIL_SENSOR payload from ``hil_codec`` values (13,) float32 (id 0: the first instance)."""
-    return _U64.pack(time_usec) + values.tobytes() + _SENSOR_TAIL.pack(fields_updated, 0)
-
-
 def controls_to_speeds(controls_1, controls_2, omega_max: float, out: np.ndarray) -> None:
     """Both vehicles' HIL_ACTUATOR_CONTROLS.controls -> rotor speed commands ``out`` (2, 8)
     [rad/s]: ``hil_codec.decode_actuator_controls`` (clip to [0, 1], times omega_max) in one call."""
     c = np.array((controls_1[:8], controls_2[:8]), dtype=np.float64)  # lists (pymavlink) or tuples (Reply)
     np.clip(c, 0.0, 1.0, out=c)
     np.multiply(c, omega_max, out=out)
-
-
-def gps_payload(frame) -> bytes:
-    """HIL_GPS payload (``hil_codec.encode_hil_gps`` values; id 0, yaw 0 = not available)."""
-    t, g = encode_hil_gps(frame)
-    lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix, sats = (int(c) for c in g)
-    return _GPS.pack(t, lat, lon, alt, eph, epv, vel, vn, ve, vd, cog, fix, sats, 0, 0)
-
-
-CONTROLS_ID = mavlink.MAVLink_hil_actuator_controls_message.id  # 93 (< 256: one byte of the msgid)
-_CONTROLS = mavlink.MAVLink_hil_actuator_controls_message.unpacker  # <QQ16fB: time_usec, flags, controls, mode
-_CONTROLS_CRC_EXTRA = bytes((mavlink.MAVLink_hil_actuator_controls_message.crc_extra,))
 
 
 @dataclass(slots=True)
@@ -112,7 +64,7 @@ class Link:
         self.name = f"vehicle {index + 1} (port {sock.getsockname()[1]})"
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         sock.setblocking(False)
-        self.framer = Framer(index + 1, SIM_COMPID)
+        self.framer = Framer(index + 1, SIM_COMPONENT)
         self.parser = self._new_parser()
         self.inbox: deque = deque()
         self.ready = False  # an armed HEARTBEAT seen
@@ -138,7 +90,7 @@ class Link:
             while view:
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    raise RunEnd(EXIT_LINK, f"{self.name}: the autopilot read nothing for "
+                    raise RunEnd(EXIT_LINK_LOST, f"{self.name}: the autopilot read nothing for "
                                             f"{self.timeout_s:g} s (send buffer full)")
                 select.select([], [self.sock], [], left)
                 try:
@@ -146,7 +98,7 @@ class Link:
                 except BlockingIOError:
                     pass
         except OSError as e:
-            raise RunEnd(EXIT_LINK, f"{self.name}: link lost while sending ({e.strerror or e})") from None
+            raise RunEnd(EXIT_LINK_LOST, f"{self.name}: link lost while sending ({e.strerror or e})") from None
 
     def receive(self) -> bool:
         """Read what is there, parse it into ``inbox`` (True if bytes came); raises RunEnd when
@@ -156,12 +108,12 @@ class Link:
         except (BlockingIOError, InterruptedError):
             return False
         except ConnectionResetError:
-            raise RunEnd(EXIT_LINK, f"{self.name}: the autopilot closed the HIL link (connection reset)") from None
+            raise RunEnd(EXIT_LINK_LOST, f"{self.name}: the autopilot closed the HIL link (connection reset)") from None
         except OSError as e:
-            raise RunEnd(EXIT_LINK, f"{self.name}: link lost ({e.strerror or e})") from None
+            raise RunEnd(EXIT_LINK_LOST, f"{self.name}: link lost ({e.strerror or e})") from None
         if not data:
-            raise RunEnd(EXIT_LINK, f"{self.name}: the autopilot closed the HIL link")
-        if data[0] == 0xFD and not self.holds_partial_frame():
+            raise RunEnd(EXIT_LINK_LOST, f"{self.name}: the autopilot closed the HIL link")
+        if data[0] == STX_V2 and not self.holds_partial_frame():
             data = self._fast_replies(data)
         if data:
             self._parse(data)
@@ -172,18 +124,16 @@ class Link:
         ``data`` straight into ``inbox`` (pymavlink's parser costs ~17 us a message, this ~3);
         returns the bytes from the first other frame on, for ``_parse``."""
         i, n = 0, len(data)
-        while n - i >= 12 and data[i] == 0xFD and data[i + 2] == 0:
+        size = CONTROLS.unpacker.size
+        while n - i >= HEADER_LEN + CRC_LEN and data[i] == STX_V2 and data[i + 2] == 0:
             length = data[i + 1]
-            end = i + 12 + length
-            if data[i + 7] != CONTROLS_ID or data[i + 8] or data[i + 9] or length > _CONTROLS.size or end > n:
+            end = i + HEADER_LEN + length + CRC_LEN
+            if data[i + 7] != CONTROLS.id or data[i + 8] or data[i + 9] or length > size or end > n:
                 break
-            crc = x25crc(data[i + 1:i + 10 + length])
-            crc.accumulate(_CONTROLS_CRC_EXTRA)
-            if crc.crc != _CRC.unpack_from(data, end - 2)[0]:
+            if not frame_crc_ok(data, i, length, CONTROLS):
                 break
-            payload = data[i + 10:i + 10 + length]
-            v = _CONTROLS.unpack(payload + bytes(_CONTROLS.size - length))
-            self.inbox.append(Reply(v[0], v[1], v[2:18], v[18]))
+            payload = data[i + HEADER_LEN:i + HEADER_LEN + length]
+            self.inbox.append(Reply(*controls_fields(payload + bytes(size - length))))
             i = end
         return data[i:]
 

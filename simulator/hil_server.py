@@ -23,7 +23,7 @@ Lockstep, per step k (the order of ``ground_station/runner.py``):
     precede it on the link are handled in order first: COMMAND_LONG (target 25) of
     MAV_CMD_INJECT_FAILURE (param1 101 motor, param2 5 slow / 0 ok / 1 off, param3 motor 1..8
     or 0 = all, param4 speed-loss fraction [0, 1]) -> ``plant.set_rotor_health``,
-    MAV_CMD_USER_1 (param1 payload mass [kg], 0.1..2000) -> ``plant.set_payload_mass``,
+    MAV_CMD_USER_1 (param1 payload mass [kg], contract.hil MASS_MIN_KG..MASS_MAX_KG) -> ``plant.set_payload_mass``,
     MAV_CMD_SET_MESSAGE_INTERVAL (param1 115, param2 interval [us], -1 off); each is answered at
     once with COMMAND_ACK (ACCEPTED, DENIED for bad values, UNSUPPORTED otherwise, with a log
     line). Messages after the reply belong to the next step. Stale or non-lockstep replies are
@@ -33,10 +33,11 @@ The run ends after ``duration_s`` (the replies to the last HIL_SENSOR, at t = du
 awaited; the plant does not step past it), on SIGINT/SIGTERM, or when a link is lost.
 
 Details: float32 command params are read as the shortest decimal that rounds to them (0.15f ->
-0.15, as the in-process runner has it); a frame start that stays incomplete for STALL_S while
-its link is quiet is taken as a false start and rescanned; one TCP write per vehicle and step.
+0.15, ``contract.hil.f32_decimal``; the in-process runner applies the same values); a frame
+start that stays incomplete for STALL_S while its link is quiet is taken as a false start and
+rescanned; one TCP write per vehicle and step.
 
-Exit status: 0 duration reached or signal; 1 internal error; 2 bad world file or options;
+Exit status (``contract/exit_codes.py``): 0 duration reached or signal; 1 internal error; 2 bad world file or options;
 3 start failed (port in use, no connection or no ready heartbeat within start_timeout_s);
 4 link lost (no reply within link_timeout_s, link closed); 5 plant state non-finite. The reason
 is the last log line and, with ``--out``, in simulator_summary.json (steps, wall and CPU time,
@@ -52,43 +53,32 @@ import os
 import select
 import signal
 import socket
-import struct
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
-
-from simulator.geodesy import ned_to_geodetic  # noqa: E402
-from simulator.hil_codec import encode_hil_sensor_pair  # noqa: E402
-from simulator.hil_link import (EXIT_INTERNAL, EXIT_LINK, EXIT_OK, EXIT_PLANT, EXIT_START, EXIT_USAGE,  # noqa: E402
-                                MAX_BAD_DATA_LINES, SIM_COMPID, STALL_S, Link, Reply, RunEnd,
-                                controls_to_speeds, gps_payload, log, sensor_payload)
-from simulator.step_trace import StepTrace  # noqa: E402
-from simulator.truth_log import DECIMATION, TruthLog  # noqa: E402
-from simulator.world import World  # noqa: E402
-from simulator.world_config import (WorldConfig, WorldConfigError, build_world, load_world_config,  # noqa: E402
+from contract import hil
+from contract.exit_codes import EXIT_INTERNAL, EXIT_LINK_LOST, EXIT_OK, EXIT_PLANT, EXIT_START, EXIT_USAGE
+from contract.ports import HIL_PORT_BASE
+from contract.hil import (FAILURE_OFF, FAILURE_OK, FAILURE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR, LOCKSTEP, MASS_MAX_KG,
+                          MASS_MIN_KG, SIM_COMPONENT, mavlink)
+from contract.step_trace import StepTrace
+from contract.timing import DECIMATION
+from simulator.geodesy import ned_to_geodetic
+from simulator.hil_codec import encode_hil_gps, encode_hil_sensor_pair
+from simulator.hil_link import MAX_BAD_DATA_LINES, STALL_S, Link, Reply, RunEnd, controls_to_speeds, log
+from simulator.truth_log import TruthLog
+from simulator.world import World
+from simulator.world_config import (WorldConfig, WorldConfigError, build_world, load_world_config,
                                     parse_world_config, world_truth)
 
-LOCKSTEP_FLAG = 1  # HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
-ARMED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-FAILURE_UNIT_SYSTEM_MOTOR = 101
-FAILURE_OK, FAILURE_OFF, FAILURE_SLOW = 0, 1, 5
+ARMED = hil.READY_FLAG
 # the lockstep loop's phases, timed per step (simulator_summary.json "wall_us_per_step")
 PHASES = ("sense_encode", "send", "wait_replies", "decode_log_step")
 SPIN_S = 200e-6  # s, default: poll the links this long (yielding the CPU) before sleeping in poll()
 G_MG = 9.80665 / 1000.0  # m/s^2 per milli-g (HIL_STATE_QUATERNION accelerations)
-_STATE_Q = struct.Struct("<Q4ffffiiihhhHHhhh")
-_ACK = struct.Struct("<HBBiBB")
-
-
-def _f32_decimal(v: float) -> float:
-    """A float32 MAVLink param as the shortest decimal that rounds to it (0.15f -> 0.15), so a
-    value typed in a scenario reaches the plant as the in-process runner gives it."""
-    return float(str(np.float32(v)))
 
 
 # ---------------------------------------------------------------------- the simulator
@@ -181,7 +171,7 @@ class HilServer:
             m = inbox.popleft()
             tp = type(m)
             if tp is Reply or tp is mavlink.MAVLink_hil_actuator_controls_message:
-                if m.time_usec == t_usec and m.flags & LOCKSTEP_FLAG:
+                if m.time_usec == t_usec and m.flags & LOCKSTEP:
                     return m
                 self._drop_reply(link, m, t_usec)
             elif tp is mavlink.MAVLink_command_long_message:
@@ -197,7 +187,7 @@ class HilServer:
     def _drop_reply(self, link: Link, m, t_usec) -> None:
         if t_usec is None:
             link.note("early", f"dropped HIL_ACTUATOR_CONTROLS at time_usec {m.time_usec} before step 0")
-        elif not m.flags & LOCKSTEP_FLAG:
+        elif not m.flags & LOCKSTEP:
             link.note("nolockstep", f"dropped HIL_ACTUATOR_CONTROLS without the lockstep flag (flags {m.flags})")
         elif m.time_usec < t_usec:
             link.note("stale", f"dropped a stale HIL_ACTUATOR_CONTROLS (time_usec {m.time_usec}, "
@@ -208,13 +198,13 @@ class HilServer:
 
     def _command(self, link: Link, m) -> None:
         i = link.index
-        if m.target_system not in (0, i + 1) or m.target_component not in (0, SIM_COMPID):
+        if m.target_system not in (0, i + 1) or m.target_component not in (0, SIM_COMPONENT):
             link.note("target", f"ignoring COMMAND_LONG {m.command} addressed to {m.target_system}/"
-                                f"{m.target_component} (the simulator is {i + 1}/{SIM_COMPID} on this link)")
+                                f"{m.target_component} (the simulator is {i + 1}/{SIM_COMPONENT} on this link)")
             return
-        if m.command == mavlink.MAV_CMD_INJECT_FAILURE:
+        if m.command == hil.CMD_INJECT_FAILURE:
             result, text = self._fault(i, m)
-        elif m.command == mavlink.MAV_CMD_USER_1:
+        elif m.command == hil.CMD_PAYLOAD_MASS:
             result, text = self._payload_mass(m)
         elif m.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             result, text = self._interval(link, m)
@@ -224,8 +214,8 @@ class HilServer:
         if result == mavlink.MAV_RESULT_ACCEPTED:
             self.events.append({"t_s": t, "step": self.k, "vehicle": i + 1, "text": text})
         log(f"t = {t:.3f} s, {link.name}: {text} -> {mavlink.enums['MAV_RESULT'][result].name}")
-        ack = _ACK.pack(m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent())
-        link.send(link.framer.frame(mavlink.MAVLink_command_ack_message, ack))
+        ack = hil.command_ack_payload(m.command, result, m.get_srcSystem(), m.get_srcComponent())
+        link.send(link.framer.frame(hil.COMMAND_ACK, ack))
 
     def _fault(self, i: int, m):
         unit, ftype, motor, loss = m.param1, m.param2, m.param3, m.param4
@@ -237,7 +227,7 @@ class HilServer:
                                                     "(0 ok, 1 off, 5 slow)")
         if not (math.isfinite(motor) and motor == int(motor) and 0 <= motor <= 8):
             return mavlink.MAV_RESULT_DENIED, f"motor instance param3 = {motor:g} outside 1..8 (0 = all)"
-        loss = _f32_decimal(loss)
+        loss = hil.f32_decimal(loss)
         if ftype == FAILURE_SLOW and not 0.0 <= loss <= 1.0:
             return mavlink.MAV_RESULT_DENIED, f"speed-loss fraction param4 = {loss:g} outside [0, 1]"
         delivered = {FAILURE_OK: 1.0, FAILURE_OFF: 0.0, FAILURE_SLOW: 1.0 - loss}[int(ftype)]
@@ -249,9 +239,10 @@ class HilServer:
                                              f"command from step {self.k}")
 
     def _payload_mass(self, m):
-        mass = _f32_decimal(m.param1)
-        if not 0.1 <= mass <= 2000.0:
-            return mavlink.MAV_RESULT_DENIED, f"payload mass param1 = {mass:g} kg outside [0.1, 2000] kg"
+        mass = hil.payload_mass_kg(m.param1)
+        if not MASS_MIN_KG <= mass <= MASS_MAX_KG:
+            return mavlink.MAV_RESULT_DENIED, (f"payload mass param1 = {mass:g} kg outside "
+                                               f"[{MASS_MIN_KG:g}, {MASS_MAX_KG:g}] kg")
         self.plant.set_payload_mass(mass)
         return mavlink.MAV_RESULT_ACCEPTED, f"payload mass {mass:g} kg from step {self.k}"
 
@@ -284,7 +275,7 @@ class HilServer:
 
         def u16(v):
             return int(min(max(round(v), 0), 65535))
-        return _STATE_Q.pack(t_usec, *(float(c) for c in q), *(float(c) for c in w),
+        return hil.state_quaternion_payload(t_usec, *(float(c) for c in q), *(float(c) for c in w),
                              round(math.degrees(lat) * 1e7), round(math.degrees(lon) * 1e7), round(h * 1000.0),
                              *(i16(c * 100.0) for c in vel), u16(air * 100.0), u16(air * 100.0),
                              *(i16(c) for c in acc))
@@ -311,7 +302,7 @@ class HilServer:
             left = deadline - time.monotonic()
             if left <= 0:
                 names = " and ".join(l.name for l, r in zip(links, replies) if r is None)
-                raise RunEnd(EXIT_LINK, f"{names}: no HIL_ACTUATOR_CONTROLS (lockstep) for step {k} "
+                raise RunEnd(EXIT_LINK_LOST, f"{names}: no HIL_ACTUATOR_CONTROLS (lockstep) for step {k} "
                                         f"(time_usec {t_usec}) within {timeout:g} s: the link is silent")
             stalled = [l for l, r in zip(links, replies) if r is None and l.holds_partial_frame()]
             events = poller.poll(1000.0 * (min(left, STALL_S) if stalled else left))
@@ -338,8 +329,7 @@ class HilServer:
         for link in links:
             poller.register(link.sock, select.POLLIN)
             by_fd[link.sock.fileno()] = link
-        sensor_cls, gps_cls = mavlink.MAVLink_hil_sensor_message, mavlink.MAVLink_hil_gps_message
-        state_cls = mavlink.MAVLink_hil_state_quaternion_message
+        sensor_cls, gps_cls, state_cls = hil.SENSOR, hil.GPS, hil.STATE_QUATERNION
         cmd = np.empty((2, 8))
         k = self.k = world.k
         self.loop_start = time.perf_counter()
@@ -365,8 +355,8 @@ class HilServer:
                 if link.state_every and k % link.state_every == 0:
                     data = fr.frame(state_cls, self._state_payload(i, t_usec))
                 if flags[2 * i + 1]:  # GNSS sample due
-                    data += fr.frame(gps_cls, gps_payload(frames[i]))
-                out.append(data + fr.frame(sensor_cls, sensor_payload(t_usec, values[i], flags[2 * i])))
+                    data += fr.frame(gps_cls, hil.gps_payload(*encode_hil_gps(frames[i])))
+                out.append(data + fr.frame(sensor_cls, hil.sensor_payload(t_usec, values[i], flags[2 * i])))
             t1 = clock()
             links[0].send(out[0])
             links[1].send(out[1])
@@ -451,7 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=Path, help="folder for truth.csv, truth_columns.txt, simulator_summary.json")
     ap.add_argument("--no-gate", action="store_true", help="send step 0 without waiting for armed heartbeats")
     ap.add_argument("--host", help="listen address (default from the world file: 127.0.0.1)")
-    ap.add_argument("--port-base", type=int, help="vehicle i listens on PORT_BASE + i (default 4560)")
+    ap.add_argument("--port-base", type=int, help=f"vehicle i listens on PORT_BASE + i (default {HIL_PORT_BASE})")
     ap.add_argument("--duration", type=float, help="simulated seconds (overrides the world file)")
     pace = ap.add_mutually_exclusive_group()
     pace.add_argument("--speed", type=float, help="target sim/wall time ratio (0: as fast as possible)")

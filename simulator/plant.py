@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from contract.hil import MASS_MAX_KG, MASS_MIN_KG
 from simulator import layout
 from simulator.dynamics import (AUX_CABLE_FORCE, AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_SPECIFIC_FORCE, AUX_SPECIFIC_FORCE_NED, AUX_ANGULAR_ACCEL, AUX_THRUST, AUX_TORQUE,
                                 derivative)
@@ -308,6 +309,6 @@ class Plant:
 
 def _checked_mass(mass_kg) -> float:
     m = float(mass_kg)
-    if not (0.1 <= m <= 2000.0):
-        raise ValueError(f"payload mass {m} kg outside the allowed range [0.1, 2000] kg")
+    if not (MASS_MIN_KG <= m <= MASS_MAX_KG):
+        raise ValueError(f"payload mass {m} kg outside the allowed range [{MASS_MIN_KG:g}, {MASS_MAX_KG:g}] kg")
     return m

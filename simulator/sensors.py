@@ -59,16 +59,13 @@ import math
 import numpy as np
 from numba import njit
 
+from contract.hil import FLAGS_BARO, FLAGS_IMU, FLAGS_MAG  # HIL_SENSOR_UPDATED_FLAGS of each sample
 from simulator import layout
 from simulator.atmosphere import G0, H_TROPOPAUSE, LAPSE, P0, P11, R_AIR, T0, T11, \
     EARTH_RADIUS_NOMINAL, isa
 from simulator.geodesy import ned_to_geodetic
 from simulator.truth import TRUTH, Truth
 
-# HIL_SENSOR_UPDATED_FLAGS (MAVLink common.xml)
-FLAGS_IMU = 0x1 | 0x2 | 0x4 | 0x8 | 0x10 | 0x20  # XACC, YACC, ZACC, XGYRO, YGYRO, ZGYRO
-FLAGS_MAG = 0x40 | 0x80 | 0x100  # XMAG, YMAG, ZMAG
-FLAGS_BARO = 0x200 | 0x800 | 0x1000  # ABS_PRESSURE, PRESSURE_ALT, TEMPERATURE
 
 GNSS_FIX_TYPE = 3  # HIL_GPS fix_type: 3D fix (the paper's GNSS always has a fix)
 GNSS_SATELLITES = 14  # satellites_visible: open-sky multi-constellation figure (our choice)

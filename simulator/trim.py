@@ -15,7 +15,7 @@ import numpy as np
 
 from simulator import layout
 from simulator.dynamics import AUX_CABLE_FORCE, AUX_SIZE, derivative
-from simulator.frames import euler_to_quat
+from contract.frames import euler_to_quat
 from simulator.truth import TRUTH, Truth, plant_record
 
 _SPEED_SCALE = 100.0  # rad/s per unit of the rotor-speed unknowns (conditioning)

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from contract.timing import STEP_S
+
 N_ROTORS = 8
 G_STANDARD = 9.80665  # m/s^2, standard gravity (ISO 80000-3)
 
@@ -141,7 +143,7 @@ class Truth:
     # the position and velocity it reads is the error of one fix.
 
     # --- Integration (Section 4.1) ---
-    dt: float = 0.002  # s, fixed-step RK4 at 500 Hz
+    dt: float = STEP_S  # s, fixed-step RK4 at 500 Hz (contract/timing.py)
 
     # ---------------------------------------------------------------- derived geometry
     def body_offset(self, wl: float) -> np.ndarray:

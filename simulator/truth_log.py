@@ -25,9 +25,9 @@ from numba import njit
 from simulator import layout
 from simulator.atmosphere import isa
 from simulator.dynamics import AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_THRUST
-from simulator.frames import quat_to_euler
+from contract.frames import quat_to_euler
+from contract.timing import DECIMATION  # plant steps per row: 500 Hz / 100 Hz
 
-DECIMATION = 5  # plant steps per row: 500 Hz / 100 Hz
 NED = ("n", "e", "d")
 EUL = ("roll", "pitch", "yaw")
 ROT = tuple(str(k) for k in range(1, layout.N_ROTORS + 1))

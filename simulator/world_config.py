@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from contract.hil import MASS_MAX_KG, MASS_MIN_KG
+from contract.ports import HIL_PORT_BASE, HOST
 from simulator.trim import HoverTrim, hover_trim
 from simulator.truth import TRUTH, Truth
 from simulator.wind import Gust, WindField
@@ -40,7 +42,6 @@ from simulator.world import World
 
 FORMAT = "slung-sitl-world"
 VERSION = 1
-PORT_BASE = 4560  # PX4 SITL: the simulator listens on TCP 4560 + i for vehicle i
 MAX_SEPARATION = 2.0 * TRUTH.cable_length - 1.0  # m, both 15 m cables (Table B.1) must reach
 
 
@@ -73,8 +74,8 @@ class WorldConfig:
     steady_wind_ned_m_s: tuple = (0.0, 0.0, 0.0)
     gust: GustConfig | None = None
     turbulence: TurbulenceConfig | None = None
-    host: str = "127.0.0.1"
-    ports: tuple = (PORT_BASE, PORT_BASE + 1)
+    host: str = HOST
+    ports: tuple = (HIL_PORT_BASE, HIL_PORT_BASE + 1)
     start_timeout_s: float = 60.0  # s, accepting both links and their ready heartbeats
     link_timeout_s: float = 10.0  # s, longest silence of a link inside the lockstep loop
     speed: float = 0.0  # sim/wall ratio (0: as fast as possible)
@@ -181,7 +182,7 @@ def parse_world_config(doc, source: str = "<world config>") -> WorldConfig:
     kw: dict = {}
     kw["seed"] = r.number(doc, "seed", "", 0, 2 ** 63 - 1, d.seed, integer=True)
     kw["duration_s"] = r.number(doc, "duration_s", "", 0.002, 1e6, None, nullable=True)
-    kw["payload_mass_kg"] = r.number(doc, "payload_mass_kg", "", 0.1, 2000.0, d.payload_mass_kg)
+    kw["payload_mass_kg"] = r.number(doc, "payload_mass_kg", "", MASS_MIN_KG, MASS_MAX_KG, d.payload_mass_kg)
     pos = doc.get("start_positions_ned_m")
     if not isinstance(pos, list) or len(pos) != 2:
         r.fail("start_positions_ned_m", f"expected two NED positions [[n, e, d], [n, e, d]] (m), got {pos!r}")

@@ -2,7 +2,7 @@
 a real subprocess, and a process-group killer that guarantees no orphans and no bound ports.
 
 ``slung sitl --port-offset N`` uses TCP 4560+N+i (simulator), UDP 18570+N+i (autopilots), UDP
-14550+N (ground station) and TCP 7450+10N+j, j = 0..4 (Zenoh) (ground_station/sitl.py Ports).
+14550+N (ground station) and TCP 7450+10N+j, j = 0..4 (Zenoh) (contract/ports.py Ports).
 An offset is used only when every one of these ports is free (``ground_station.sitl.busy_ports``,
 which binds them as the servers do). Each launcher is started in a new session
 (``start_new_session``): it and all five children share one process group, which the fixture
@@ -24,7 +24,8 @@ from pathlib import Path
 
 import pytest
 
-from ground_station.sitl import Ports, busy_ports
+from contract.ports import Ports
+from ground_station.sitl import busy_ports
 
 OFFSET_RANGE = (20, 2400)  # keeps Zenoh 7450+10N+4 < 32768, below Linux's ephemeral port range
 _used_offsets: set[int] = set()

@@ -24,7 +24,7 @@ from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
 from autopilot.pointmass_model import swing_angle  # noqa: E402
 from simulator.hil_codec import decode_actuator_controls, encode_hil_gps, encode_hil_sensor  # noqa: E402
-from simulator.hil_link import Framer  # noqa: E402
+from contract.hil import Framer  # noqa: E402
 from simulator.truth_log import read_truth_csv  # noqa: E402
 from simulator.world_config import WorldConfig, build_world  # noqa: E402
 

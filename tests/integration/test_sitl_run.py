@@ -190,7 +190,7 @@ def test_port_offset_in_use_is_refused(sitl, tmp_path):
     """An offset whose ports are taken: exit 2 at once naming the port, no child started."""
     scen = _scenario(tmp_path, 1.0, "busy")
     from tests.integration.conftest import free_offset
-    from ground_station.sitl import Ports
+    from contract.ports import Ports
     import subprocess
     import sys
     off = free_offset()

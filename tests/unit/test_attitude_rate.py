@@ -17,7 +17,7 @@ from autopilot import control_params as cp
 from autopilot import nominal
 from autopilot.attitude_control import attitude_rate_setpoint, quat_conj, quat_mul
 from autopilot.rate_control import D_SAT, RS_INT, InnerLoop, rate_integrate, rate_state_new, rate_torque
-from simulator.frames import euler_to_quat
+from contract.frames import euler_to_quat
 
 pytestmark = pytest.mark.unit
 

@@ -23,7 +23,7 @@ from ground_station.scenario import ScenarioError
 from ground_station.single_vehicle import (Lockstep, PositionHold, detached_truth, load_single,
                                            lone_hover_state, run_single)
 from simulator.dynamics import gravity_wgs84
-from simulator.frames import quat_to_dcm, quat_to_euler
+from contract.frames import quat_to_dcm, quat_to_euler
 from simulator.geodesy import ned_to_geodetic
 from simulator.trim import hover_trim
 from simulator.truth import TRUTH

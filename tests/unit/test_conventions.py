@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from simulator.frames import euler_to_quat, quat_to_dcm, quat_to_euler
+from contract.frames import euler_to_quat, quat_to_dcm, quat_to_euler
 
 pytestmark = pytest.mark.unit
 

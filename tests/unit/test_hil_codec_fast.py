@@ -15,7 +15,8 @@ import pytest
 from autopilot.hil_decode import (SM_SIZE, decode_hil_gps, decode_hil_sensor, decode_hil_sensor_into,
                                   encode_actuator_controls, encode_actuator_controls_into)
 from autopilot.vehicle import VehicleAutopilot
-from simulator.hil_codec import (N_SENSOR_VALUES, SENSOR_FIELDS, decode_actuator_controls,
+from contract.hil import N_SENSOR_VALUES, SENSOR_FIELDS
+from simulator.hil_codec import (decode_actuator_controls,
                                  decode_actuator_controls_into, decode_actuator_controls_pair,
                                  encode_hil_gps, encode_hil_sensor, encode_hil_sensor_into,
                                  encode_hil_sensor_pair)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from simulator import layout
-from simulator.frames import euler_to_quat, quat_to_dcm
+from contract.frames import euler_to_quat, quat_to_dcm
 from simulator.plant import Plant
 from simulator.truth import TRUTH
 

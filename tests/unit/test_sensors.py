@@ -8,7 +8,7 @@ from numba import njit
 from simulator import geodesy, layout
 from simulator import sensors as sn
 from simulator.atmosphere import gravity_wgs84
-from simulator.frames import euler_to_quat, quat_to_dcm
+from contract.frames import euler_to_quat, quat_to_dcm
 from simulator.sensors import sensors_step
 from simulator.truth import TRUTH
 

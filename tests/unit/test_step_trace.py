@@ -3,21 +3,21 @@ import json
 
 import pytest
 
-import autopilot.step_trace as ap_trace
-import simulator.step_trace as sim_trace
+import contract.step_trace as trace
 
 pytestmark = pytest.mark.unit
 
 
-@pytest.mark.parametrize("mod", [ap_trace, sim_trace])
-def test_off_without_the_environment(mod, monkeypatch):
+def test_off_without_the_environment(monkeypatch):
+    mod = trace
     monkeypatch.delenv(mod.ENV_STEPS, raising=False)
     monkeypatch.setenv(mod.ENV_DIR, "/nonexistent")
     assert mod.StepTrace.from_env("x") is None
 
 
-@pytest.mark.parametrize("mod,stride", [(ap_trace, 1), (sim_trace, 1), (ap_trace, 5)])
-def test_window_kept_and_written_at_its_last_step(mod, stride, monkeypatch, tmp_path):
+@pytest.mark.parametrize("stride", [1, 5])
+def test_window_kept_and_written_at_its_last_step(stride, monkeypatch, tmp_path):
+    mod = trace
     monkeypatch.setenv(mod.ENV_STEPS, "10:20")
     monkeypatch.setenv(mod.ENV_DIR, str(tmp_path))
     tr = mod.StepTrace.from_env("proc", stride)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from simulator import layout
-from simulator.frames import quat_to_euler
+from contract.frames import quat_to_euler
 from simulator.plant import Plant
 from simulator.trim import hover_trim
 from simulator.truth import TRUTH

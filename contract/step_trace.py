@@ -3,8 +3,8 @@
 Off unless ``SLUNG_TRACE_STEPS=K0:K1`` (plant steps, 2 ms each) and ``SLUNG_TRACE_DIR`` are in
 the environment. A process records ``time.perf_counter()`` stamps (CLOCK_MONOTONIC on Linux:
 one clock for every process of the machine) of each step k in [K0, K1) and writes them once,
-as ``<dir>/<name>.json`` [[k, t_0, ..], ..] in s, when the window ends. The simulator has the
-same few lines (``simulator/step_trace.py``): neither package may import the other.
+as ``<dir>/<name>.json`` [[k, t_0, ..], ..] in s, when the window ends. Every process of the
+SITL uses this one class (simulator, autopilots, formation nodes).
 """
 from __future__ import annotations
 

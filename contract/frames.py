@@ -1,7 +1,12 @@
-"""Frame conventions of the plant, fixed once: NED world, FRD body, quaternion [w, x, y, z].
+"""Frame conventions, fixed once for the plant and the flight software: NED world, FRD body,
+quaternion [w, x, y, z] (Hamilton, body -> NED), SI units.
 
 ``quat_to_dcm(q)`` returns R such that v_NED = R @ v_body. Euler angles are ZYX
-(yaw psi, pitch theta, roll phi), as in the paper's Section 2.1.
+(yaw psi, pitch theta, roll phi), as in the paper's Section 2.1. numba kernels
+(``cache=True``): the plant's dynamics, the estimator and the log kernels call them from
+their own kernels; called from Python they take a (4,) float64 array. The arithmetic is the
+one both sides had before it moved here, operation for operation (runs stay bit-identical).
+Pinned by ``tests/unit/test_conventions.py``.
 """
 import math
 
