@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.mission_protocol import statustext
 from contract.hil import CMD_INJECT_FAILURE, FAILURE_UNIT_SYSTEM_MOTOR, SIM_COMPONENT
+from contract.timing import PERIOD_USEC
 
 # PX4 custom modes (src/modules/commander/px4_custom_mode.h)
 PX4_MAIN_MODE_AUTO = 4
@@ -51,7 +52,7 @@ TELEMETRY = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: ("HEARTBEAT", 1_000_000),
              # the hover-thrust estimate (PX4's hover_thrust_estimate topic): HTE_THR [normalised],
              # HTE_INNOV [m/s^2], HTE_RATIO [-], one NAMED_VALUE_FLOAT each
              mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: ("NAMED_VALUE_FLOAT", 500_000)}
-MIN_INTERVAL_US = 10_000  # the formation step: nothing new to tell faster than 100 Hz
+MIN_INTERVAL_US = PERIOD_USEC  # us, the formation period: nothing new to tell faster than 100 Hz
 
 
 def px4_custom_mode(mode: str) -> int:

@@ -41,6 +41,7 @@ from autopilot.param_server import ParamServer
 from autopilot.params import parse_assignments
 from autopilot.formation_log import write_record
 from autopilot.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
+from contract.exit_codes import EXIT_OK
 from contract.ports import ZENOH_PORT_BASE
 from contract.step_trace import StepTrace
 from contract.timing import DECIMATION, PERIOD_USEC, STEP_USEC
@@ -271,7 +272,7 @@ def main(argv=None) -> int:
             write_record(a.log, record)
         print(f"{tag} stopped at t = {stamp / 1e6:.2f} s" + (f"; {len(record)} messages in {a.log}" if record is not None
                                                               else ""), file=sys.stderr, flush=True)
-    return 0
+    return EXIT_OK
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ import math
 import sys
 import time
 
-from ground_station.mavlink_client import GCS_PORT, GcsError, GroundStation
+from contract.ports import GCS_PORT
+from ground_station.mavlink_client import GcsError, GroundStation
 from ground_station.mission_io import (MAV_CMD_NAV_WAYPOINT, GLOBAL_FRAMES, Mission, MissionFileError,
                                        read_mission, render_wpl, write_mission)
 
