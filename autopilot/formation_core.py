@@ -21,7 +21,7 @@ from autopilot.formation import (FP_UBAR, N_FP, baseline_closed_loop, formation_
 from autopilot.l1_adaptive import build_channels, channel_errors, l1_step_packed, vehicle_forces
 from autopilot.linear_model import linearise_hover
 from autopilot.nominal import PARAMS
-from autopilot.swing_estimator import N_PRM, N_ST, swing_step
+from autopilot.swing_estimator import N_PRM, N_ST, error_text, is_domain_error, swing_step
 
 CONTROLLERS = ("baseline", "l1")
 _F64 = np.dtype(np.float64)
@@ -266,6 +266,8 @@ class FormationNodeCore:
         self.swing_valid = False
         self._zeros = np.zeros(3)
         self._trim_mass = float(self.core.gains.m_l)
+        self.swing_dropped = 0  # formation steps flown without the swing feedback (a domain error)
+        self.swing_error = ""  # the last such error's message
         self._pack()
 
     def _pack(self) -> None:
@@ -345,6 +347,9 @@ class FormationNodeCore:
         Returns (accel_setpoint (3,) m/s^2 PX4 kinematic, l1_force_own (3,) N,
         l1_force_agent2 (3,) N or None). ``share``: node 2's L1 force from node 1 (None: baseline
         only). ``swing``: (zeta, zeta_dot) to use instead of the estimate (oracle runs only).
+        A domain error of the swing estimator (the vehicles' geometry outside its frame) drops
+        the swing feedback for this step (counted in ``swing_dropped``, ``swing_error`` says
+        why); bad inputs (non-finite, not a unit quaternion, ...) raise ValueError.
         """
         # one kernel call: what estimate_swing, core.swing_axis, core.baseline_force,
         # core.l1_forces (node 1) and core.accel_setpoint computed one by one
@@ -358,12 +363,20 @@ class FormationNodeCore:
         else:
             l1_share = np.zeros(3) if share is None else np.asarray(share, float)
         fs_started, lv_started = self._started()
-        code = node_kernel(
-            agent, estimate, float(t), _f64(s1["position"]), _f64(s1["velocity"]), _f64(s1["quat"]),
-            _f64(s1["accel_body"]), float(s1["thrust"]), _f64(s2["position"]), _f64(s2["velocity"]),
-            _f64(s2["quat"]), _f64(s2["accel_body"]), float(s2["thrust"]), _f64(r_ref), _f64(v_ref),
-            _NO_JUMP if ref_jump is None else _f64(ref_jump), _f64(l1_share), zeta, zeta_dot, self._blk,
-            self._lay, fs_started, lv_started)
+        vecs = (_f64(s1["position"]), _f64(s1["velocity"]), _f64(s1["quat"]), _f64(s1["accel_body"]),
+                float(s1["thrust"]), _f64(s2["position"]), _f64(s2["velocity"]), _f64(s2["quat"]),
+                _f64(s2["accel_body"]), float(s2["thrust"]), _f64(r_ref), _f64(v_ref),
+                _NO_JUMP if ref_jump is None else _f64(ref_jump), _f64(l1_share))
+        code = node_kernel(agent, estimate, float(t), *vecs, zeta, zeta_dot, self._blk, self._lay, fs_started,
+                           lv_started)
+        if estimate and is_domain_error(code):
+            # a flight event, not a crash: this step flies without the swing feedback (zeta = 0);
+            # the kernel changed nothing before it returned the code
+            self.swing_dropped += 1
+            self.swing_error = error_text(code, self.swing.prm)
+            estimate = 0
+            self.zeta, self.zeta_dot, self.swing_valid = 0.0, 0.0, False
+            code = node_kernel(agent, 0, float(t), *vecs, 0.0, 0.0, self._blk, self._lay, fs_started, lv_started)
         _code_error(self, code)
         if estimate:
             self._swing_done()

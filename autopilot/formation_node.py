@@ -195,6 +195,8 @@ def main(argv=None) -> int:
     share_missing = False
     share_seen = False
     share_cut = False
+    swing_off = False  # the last step flew without the swing feedback
+    bad_inputs = 0  # steps whose inputs the formation could not use (no setpoint sent)
     seq = 0
     try:
         while not stop["flag"]:
@@ -236,8 +238,24 @@ def main(argv=None) -> int:
                 node.set_payload_mass(ref.payload_mass_kg)  # FORM_MASS_FF: the mission's USER_1 fired
                 print(f"{tag} trim forces for a {ref.payload_mass_kg:.1f} kg payload from t = {t:.2f} s "
                       "(FORM_MASS_FF)", file=sys.stderr, flush=True)
-            accel, l1_own, l1_other = node.step(t, _sample(e1), _sample(e2), ref.position, ref.velocity,
-                                                ref.jump if np.any(ref.jump) else None, share=share)
+            dropped_before = node.swing_dropped
+            try:
+                accel, l1_own, l1_other = node.step(t, _sample(e1), _sample(e2), ref.position, ref.velocity,
+                                                    ref.jump if np.any(ref.jump) else None, share=share)
+            except ValueError as e:  # inputs the formation cannot use: no setpoint, the autopilot holds
+                bad_inputs += 1
+                if bad_inputs <= 3 or bad_inputs % 1000 == 0:
+                    print(f"{tag} t = {t:.2f} s: no setpoint ({e}); {bad_inputs} such steps", file=sys.stderr,
+                          flush=True)
+                seq += 1
+                stamp += PERIOD_USEC
+                continue
+            if node.swing_dropped > dropped_before and not swing_off:
+                print(f"{tag} swing estimate dropped at t = {t:.2f} s: {node.swing_error}; flying without "
+                      "the swing feedback", file=sys.stderr, flush=True)
+            elif swing_off and node.swing_dropped == dropped_before:
+                print(f"{tag} swing estimate back at t = {t:.2f} s", file=sys.stderr, flush=True)
+            swing_off = node.swing_dropped > dropped_before
             last_out.clear()
             if a.agent == 1 and l1_other is not None:
                 cut = drop_us is not None and drop_us[0] <= stamp < drop_us[1]

@@ -455,6 +455,18 @@ def swing_step(st, prm, t, r1, v1, q1, f1, T1, r2, v2, q2, f2, T2, out):
     return 0
 
 
+def is_domain_error(code: int) -> bool:
+    """True for an error code of the estimator's domain (the vehicles' geometry leaves the frame of
+    Eqs. (3)-(8), or time did not advance), as against bad inputs (non-finite, wrong shape, not a
+    unit quaternion, negative thrust): the formation can fly on without the swing feedback."""
+    return code != 0 and (code // 100) * 100 in (E_TIME, E_GEOM)
+
+
+def error_text(code: int, prm: np.ndarray) -> str:
+    """The message of a nonzero :func:`swing_step` error code (names the field and the range)."""
+    return _error_text(code, prm)
+
+
 def _error_text(code: int, prm: np.ndarray) -> str:
     kind, idx = (code // 100) * 100, code % 100
     name = FIELDS[idx] if idx < len(FIELDS) else "?"

@@ -29,6 +29,7 @@ from autopilot import pointmass_model as pm
 from autopilot.formation_core import (B_OUT, B_RES, FormationNodeCore, pair_arguments, pair_finish,
                                       pair_kernel)
 from autopilot.hil_decode import decode_hil_gps
+from autopilot.swing_estimator import error_text, is_domain_error
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.param_server import ParamServer
 from autopilot.mission import MissionExecutor, MissionItem, mission_options
@@ -186,6 +187,7 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     omega_max_true = float(truth.omega_max)
     dt = truth.dt
     pending = None  # the setpoints computed at the last formation step (setpoint_delay 1)
+    swing_dropped_now = False  # the swing feedback is dropped (a domain error of the estimator)
     step_usec = round(dt * 1e6)  # HIL time_usec per plant step (2000)
     for k in range(n_steps + 1):
         t = (k * step_usec) * 1e-6  # s, from the step's time_usec as the autopilot process has it
@@ -238,9 +240,24 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
                           pm.swing_rate(r1t, r2t, r_l, plant.velocity(0), plant.velocity(1), v_l))
             args = pair_arguments(node1, node2, t, s1, s2, r_ref, v_ref, ref_jump, oracle, False)  # float64 all
             row = series.next_row()
-            code, finite = formation_log_kernel(*args, series.data, row, plant.x, plant.aux, plant.payload_mass,
-                                                ap1.estimator.quat, ap2.estimator.quat, m_nom, home_alt_m, radius,
-                                                mission.waypoint_index)
+            log_args = (series.data, row, plant.x, plant.aux, plant.payload_mass, ap1.estimator.quat,
+                        ap2.estimator.quat, m_nom, home_alt_m, radius, mission.waypoint_index)
+            code, finite = formation_log_kernel(*args, *log_args)
+            if args[0] and is_domain_error(code % 1000):
+                # node 1's swing estimate left its domain (nothing changed): this step flies without
+                # the swing feedback, as FormationNodeCore.step does in the formation nodes
+                why = error_text(code % 1000, node1.swing.prm)
+                for node in (node1, node2):
+                    node.swing_dropped += 1
+                    node.swing_error = why
+                if not swing_dropped_now:
+                    events.append((t, f"swing estimate dropped: {why}"))
+                swing_dropped_now = True
+                args = pair_arguments(node1, node2, t, s1, s2, r_ref, v_ref, ref_jump, (0.0, 0.0), False)
+                code, finite = formation_log_kernel(*args, *log_args)
+            elif swing_dropped_now and code == 0:
+                swing_dropped_now = False
+                events.append((t, "swing estimate back"))
             res = pair_finish(node1, node2, code, args[0])  # raises if a node failed; a_1, l1_1, l1_2, a_2
             series.n = row + 1
             log_row = series.data[row]
@@ -275,5 +292,6 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
                              data["v_ref"], np.array(slot1), np.array(slot2), data["shaft_power_1"],
                              data["ideal_power_1"], t_m)
     ind.update({"scenario": s.name, "controller": controller, "seed": seed, "nav": nav, "swing": swing,
-                "waypoints_timed_out": len(mission.timed_out), "mission_finished": bool(mission.finished)})
+                "waypoints_timed_out": len(mission.timed_out), "mission_finished": bool(mission.finished),
+                "swing_dropped_steps": node1.swing_dropped})
     return RunResult(ind, series, events, time.perf_counter() - wall0)

@@ -45,3 +45,28 @@ def test_pair_equals_two_steps(controller):
     # sanity: the trim force of Eq. (22) shows in the setpoints (u / m + g e_z, SPEC-NOTES §1)
     u1, _ = trim_forces(70.0, 100.0, 15.0, 9.80665, np.array([0.0, 10.0, 0.0]))
     assert abs(b1[1] - u1[1] / 70.0) < 1.0  # lateral: 2.48 m/s^2 plus the small feedback
+
+
+def test_swing_domain_error_is_a_flight_event_not_a_crash():
+    """Issue 12's first crash trigger: the vehicles 40 m apart (more than 1.98 L = 29.7 m, outside
+    the frame of Eqs. (3)-(8)) made the swing estimator raise and the formation node die. Now the
+    step flies without the swing feedback (zeta = 0), counted and explained; the next sample in
+    the domain runs the estimator again. Bad inputs (NaN) still raise, naming the field."""
+    import math
+    from autopilot.formation_core import FormationNodeCore
+    node = FormationNodeCore(1, "l1")
+    ref = np.array([0.0, 0.0, -50.0])
+    hover = {"velocity": np.zeros(3), "quat": np.array([1.0, 0.0, 0.0, 0.0]),
+             "accel_body": np.array([0.0, 0.0, -16.8]), "thrust": 1177.0}
+    far1, far2 = dict(hover, position=ref + [0.0, 20.0, 0.0]), dict(hover, position=ref - [0.0, 20.0, 0.0])
+    a, l1_own, l1_other = node.step(0.0, far1, far2, ref, np.zeros(3))
+    assert node.swing_dropped == 1 and "1.98 L" in node.swing_error
+    assert np.all(np.isfinite(a)) and node.zeta == 0.0 and not node.swing_valid
+    # the baseline still pulls Agent 1 back to its slot 15 m inward: a_y < 0 beyond the trim's
+    assert a[1] < 173.36 / 70.0 - 1.0
+    near1, near2 = dict(hover, position=ref + [0.0, 5.0, 0.0]), dict(hover, position=ref - [0.0, 5.0, 0.0])
+    node.step(0.01, near1, near2, ref, np.zeros(3))
+    assert node.swing_dropped == 1  # back in the domain: estimated again
+    bad = dict(hover, position=np.array([math.nan, 5.0, -50.0]))
+    with pytest.raises(ValueError, match="r1 is not finite"):
+        node.step(0.02, bad, near2, ref, np.zeros(3))
