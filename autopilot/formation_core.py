@@ -319,6 +319,15 @@ class FormationNodeCore:
         fp[FP_UBAR + 3:FP_UBAR + 6] = u2
         self._trim_mass = m
 
+    def drop_swing(self, code: int) -> str:
+        """Book a step flown without the swing feedback after the estimator's domain error
+        ``code`` (``is_domain_error``): counted, its message kept, zeta = zeta_dot = 0 and not
+        valid. Returns the message."""
+        self.swing_dropped += 1
+        self.swing_error = error_text(code, self.swing.prm)
+        self.zeta, self.zeta_dot, self.swing_valid = 0.0, 0.0, False
+        return self.swing_error
+
     def estimate_swing(self, t: float, s1: dict, s2: dict) -> tuple[float, float]:
         """Swing angle [rad] and rate [rad/s] from both agents' samples at time t [s]."""
         z, zd, _, valid = self.swing.update(t, s1["position"], s1["velocity"], s1["quat"], s1["accel_body"],
@@ -372,10 +381,8 @@ class FormationNodeCore:
         if estimate and is_domain_error(code):
             # a flight event, not a crash: this step flies without the swing feedback (zeta = 0);
             # the kernel changed nothing before it returned the code
-            self.swing_dropped += 1
-            self.swing_error = error_text(code, self.swing.prm)
+            self.drop_swing(code)
             estimate = 0
-            self.zeta, self.zeta_dot, self.swing_valid = 0.0, 0.0, False
             code = node_kernel(agent, 0, float(t), *vecs, 0.0, 0.0, self._blk, self._lay, fs_started, lv_started)
         _code_error(self, code)
         if estimate:

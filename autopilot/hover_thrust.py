@@ -39,6 +39,7 @@ import numpy as np
 from numba import njit
 
 from autopilot.params import ParamSpec, defaults, table
+from contract.timing import PLANT_RATE_HZ  # the inner loop runs once per plant step
 
 PARAMS = table(
     ParamSpec("MPC_USE_HTE", 0.0, "-", 0.0, 1.0,
@@ -89,7 +90,7 @@ def values(overrides: dict | None = None) -> dict[str, float]:
 
 
 def config(v: dict[str, float], nominal_hover_n: float, g: float, thrust_full_n: float,
-           inner_rate_hz: float = 500.0) -> np.ndarray:
+           inner_rate_hz: float = PLANT_RATE_HZ) -> np.ndarray:
     """(HC_SIZE,) for :func:`hte_update`. nominal_hover_n [N]: T_h0; g [m/s^2]; thrust_full_n [N]:
     the collective thrust at ROT_OMEGA_MAX (the normalisation); inner_rate_hz: the rate of
     :func:`hte_sample` calls, averaged down to UPDATE_RATE_HZ."""

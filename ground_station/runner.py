@@ -29,7 +29,7 @@ from autopilot import pointmass_model as pm
 from autopilot.formation_core import (B_OUT, B_RES, FormationNodeCore, pair_arguments, pair_finish,
                                       pair_kernel)
 from autopilot.hil_decode import decode_hil_gps
-from autopilot.swing_estimator import error_text, is_domain_error
+from autopilot.swing_estimator import is_domain_error
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.param_server import ParamServer
 from autopilot.mission import MissionExecutor, MissionItem, mission_options
@@ -111,7 +111,8 @@ def run_params(s: Scenario, params: dict | None = None) -> dict:
     try:
         return dict(ParamServer(values=given).values)
     except KeyError as e:
-        raise ValueError(f"{e.args[0]} (see `slung gcs param list` or README: Parameters)") from None
+        raise ValueError(f"{e.args[0]} (the served parameters are declared in autopilot/nominal.py, "
+                         "control_params.py, estimator_params.py, hover_thrust.py and param_server.py)") from None
 
 
 def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf", swing: str = "estimator",
@@ -162,8 +163,8 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     options = mission_options(pv)
     mission = MissionExecutor(items, origin, slot1, ref0, pv["MIS_WP_TOUT"], **options)
     mission.start(0.0)
-    # MIS_ACC_MODE 2: Agent 2's estimate of the previous formation period (autopilot 1 has it from
-    # Zenoh one period late), its start slot at first
+    # MIS_ACC_MODE 2, 3 (the centre): Agent 2's estimate of the previous formation period
+    # (autopilot 1 has it from Zenoh one period late), its start slot at first
     agent2_prev = (ref0 + slot2) if options["acceptance"].startswith("centre") else None
     faults = list(s.faults)
     events: list = []
@@ -246,10 +247,8 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             if args[0] and is_domain_error(code % 1000):
                 # node 1's swing estimate left its domain (nothing changed): this step flies without
                 # the swing feedback, as FormationNodeCore.step does in the formation nodes
-                why = error_text(code % 1000, node1.swing.prm)
-                for node in (node1, node2):
-                    node.swing_dropped += 1
-                    node.swing_error = why
+                why = node1.drop_swing(code % 1000)
+                node2.drop_swing(code % 1000)
                 if not swing_dropped_now:
                     events.append((t, f"swing estimate dropped: {why}"))
                 swing_dropped_now = True
