@@ -81,8 +81,6 @@ def cmd_run(a) -> int:
     from ground_station.reports.tables import indicator_table
     from ground_station.inprocess.runner import run
     from ground_station.scenario import load_scenario
-    if a.signing == "off" and a.signing_passphrase:
-        out.append("--signing off with --signing-passphrase: a passphrase signs; give one of them")
     if _is_single(a.scenario):
         return cmd_run_single(a)
     s = load_scenario(a.scenario)
