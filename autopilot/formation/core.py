@@ -22,7 +22,9 @@ from autopilot.formation.l1_adaptive import build_channels, channel_errors, l1_s
 from autopilot.protocols.messages import E_ACCEL, E_POS, E_QUAT, E_THRUST, E_VEL, Estimate
 from autopilot.formation.linear_model import linearise_hover
 from autopilot.nominal import PARAMS
-from autopilot.formation.swing_estimator import N_PRM, N_ST, error_text, is_domain_error, swing_step
+from autopilot.formation.swing_estimator import N_PRM, N_ST, error_text, swing_step
+from autopilot.formation.fallback import (LEVEL_BASELINE, LEVEL_HOVER, LEVEL_NO_SWING, LEVEL_NOMINAL, FallbackChain,
+                                          setpoint_mode)
 
 CONTROLLERS = ("baseline", "l1")
 _NO_JUMP = np.zeros(3)  # read only: the kernel's ref_jump when there is none
@@ -254,6 +256,9 @@ class FormationNodeCore:
         self._trim_mass = float(self.core.gains.m_l)
         self.swing_dropped = 0  # formation steps flown without the swing feedback (a domain error)
         self.swing_error = ""  # the last such error's message
+        self.chain = FallbackChain(agent)  # the fallback level this node flies (fallback.py)
+        self.transitions: list = []  # fallback.Transition of each change of level (the caller takes them)
+        self._l1_run = controller == "l1"  # the run's controller (node 2: it expects node 1's L1 share)
         self._pack()
 
     def _pack(self) -> None:
@@ -277,6 +282,8 @@ class FormationNodeCore:
                 lay[k + 2], lay[k + 3], lay[k + 4] = ch.dims
                 o += n_st + n_mat
         self._blk, self._lay = blk, lay
+        self._lay_off = lay.copy()  # the same block with L1 off (fallback level 2 and the baseline probe)
+        self._lay_off[L_HAS_L1] = 0
 
     @property
     def trim_payload_mass(self) -> float:
@@ -298,11 +305,11 @@ class FormationNodeCore:
         self._trim_mass = m
 
     def drop_swing(self, code: int) -> str:
-        """Book a step flown without the swing feedback after the estimator's domain error
-        ``code`` (``is_domain_error``): counted, its message kept, zeta = zeta_dot = 0 and not
-        valid. Returns the message."""
+        """Book a step flown without the swing feedback after the estimator's error ``code``:
+        counted, its message kept, zeta = zeta_dot = 0 and not valid. Returns the message."""
         self.swing_dropped += 1
-        self.swing_error = error_text(code, self.swing.prm)
+        if code:
+            self.swing_error = error_text(code, self.swing.prm)
         self.zeta, self.zeta_dot, self.swing_valid = 0.0, 0.0, False
         return self.swing_error
 
@@ -313,16 +320,114 @@ class FormationNodeCore:
         fs, lv = self.core.channels
         return int(fs.started), int(lv.started)
 
-    def _finish(self, code: int, estimate: int) -> None:
-        """After a kernel returned this node's ``code``: raise for a failed swing update, else take
-        the swing estimate (estimate = 1) and mark the L1 channels started."""
-        if code:
-            self.swing.raise_for(code)
-        if estimate:
+    @property
+    def has_l1(self) -> bool:
+        """This node runs the L1 layer (node 1 with controller "l1")."""
+        return bool(self._lay[L_HAS_L1])
+
+    @property
+    def level(self) -> int:
+        """The fallback level this node flies (``fallback.py``: 0 nominal .. 3 hover)."""
+        return self.chain.level
+
+    def setpoint_mode(self, share_missing: bool = False) -> int:
+        """Setpoint.mode of this step (``fallback.setpoint_mode``); node 2 with ``share_missing``
+        flies the baseline alone (level 2) for that step."""
+        level = self.chain.level
+        if share_missing and self._l1_run and level < LEVEL_BASELINE:
+            level = LEVEL_BASELINE
+        return setpoint_mode(level, self._l1_run)
+
+    def _result(self) -> np.ndarray:
+        return self._blk[B_RES:B_RES + 9]
+
+    def _swing_update(self, t: float, x1, x2) -> int:
+        """The swing estimator alone on both Estimates' values (the kernel's first part): 0 or its
+        error code (then nothing changed)."""
+        blk = self._blk
+        return swing_step(blk[B_ST:B_PRM], blk[B_PRM:B_OUT], t, x1[E_POS:E_POS + 3], x1[E_VEL:E_VEL + 3],
+                          x1[E_QUAT:E_QUAT + 4], x1[E_ACCEL:E_ACCEL + 3], x1[E_THRUST], x2[E_POS:E_POS + 3],
+                          x2[E_VEL:E_VEL + 3], x2[E_QUAT:E_QUAT + 4], x2[E_ACCEL:E_ACCEL + 3], x2[E_THRUST],
+                          blk[B_OUT:B_FP])
+
+    def _take_swing(self, estimated: bool) -> None:
+        """After a step at level 0: the swing used is the estimator's (estimated), else the oracle's
+        (kept by the caller; not stored, as before)."""
+        if estimated:
             self.zeta, self.zeta_dot, self.swing_valid = self.swing.result()
+
+    def _mark_l1(self) -> None:
         if self._lay[L_HAS_L1]:
             for ch in self.core.channels:
                 ch.mark_started()
+
+    def _runner(self, t, x1, x2, r_ref, v_ref, jump, l1_share):
+        """run(lay, zeta, zeta_dot): this node's kernel on this step's inputs without the estimator."""
+        agent, blk = self.agent, self._blk
+
+        def run(lay, zeta, zeta_dot):
+            fs, lv = self._started()
+            node_kernel(agent, 0, t, x1, x2, r_ref, v_ref, jump, l1_share, zeta, zeta_dot, blk, lay, fs, lv)
+        return run
+
+    def _degraded(self, t: float, run, x1, x2, swing, code: int, tried: bool) -> None:
+        """This node's step when the kernel's one call did not do (an estimator error, a non-finite
+        output) or the node already flies a fallback level: the fallback chain (``fallback.py``).
+
+        run(lay, zeta, zeta_dot): this node's kernel without the estimator (``_runner``).
+        ``code``: the estimator's error of the first call (0: none, or no first call); ``tried``:
+        the first call ran to its end (the estimator and the L1 channels took this step's sample)
+        and an output was not finite."""
+        reason = ""
+        if swing is not None or tried:
+            swing_ok = True
+        else:
+            if code == 0:
+                code = self._swing_update(t, x1, x2)
+            swing_ok = code == 0
+            if not swing_ok:
+                reason = error_text(code, self.swing.prm)
+        if swing is not None:
+            z, zd = float(swing[0]), float(swing[1])
+        elif swing_ok:
+            z, zd = self.swing.result()[:2]
+        else:
+            z, zd = 0.0, 0.0
+        needed = LEVEL_NOMINAL if swing_ok else LEVEL_NO_SWING
+        res = self._result()
+        has_l1 = bool(self._lay[L_HAS_L1])
+        if tried and has_l1:  # L1 has taken a sample that gave a non-finite output: it cannot run again now
+            needed, reason = LEVEL_BASELINE, "L1 output not finite"
+        run(self._lay_off, 0.0, 0.0)  # the baseline alone, no swing (no state changes): can it fly at all?
+        if not _finite(res[0:3]):
+            needed, reason = LEVEL_HOVER, "formation setpoint not finite"
+        self._note(self.chain.update(t, needed, reason))
+        if self.chain.level <= LEVEL_NO_SWING:
+            if self.chain.level == LEVEL_NO_SWING:
+                z, zd = 0.0, 0.0
+            run(self._lay, z, zd)
+            if has_l1:
+                if _finite(res[0:9]):
+                    self._mark_l1()
+                else:  # the L1 layer failed now: baseline alone
+                    self._note(self.chain.update(t, LEVEL_BASELINE, "L1 output not finite"))
+        level = self.chain.level
+        if level >= LEVEL_BASELINE and has_l1:
+            for ch in self.core.channels:  # at rest until L1 is taken again: it restarts at Eq. (35)
+                ch.reset()
+        if level == LEVEL_BASELINE:
+            run(self._lay_off, 0.0, 0.0)
+        elif level == LEVEL_HOVER:
+            res[:] = 0.0  # no formation setpoint: the autopilot holds its position (MODE_HOVER)
+        if level >= LEVEL_NO_SWING:
+            self.drop_swing(0 if swing_ok else code)
+        else:
+            self._take_swing(swing is None)
+        self.chain.flown()
+
+    def _note(self, tr) -> None:
+        if tr is not None:
+            self.transitions.append(tr)
 
     def step(self, t: float, e1: Estimate, e2: Estimate, r_ref, v_ref, ref_jump=None, share=None, swing=None):
         """Forces for this node's agent at time t [s] from both agents' Estimates e1, e2.
@@ -330,47 +435,44 @@ class FormationNodeCore:
         Returns (accel_setpoint (3,) m/s^2 PX4 kinematic, l1_force_own (3,) N,
         l1_force_agent2 (3,) N or None). ``share``: node 2's L1 force from node 1 (None: baseline
         only). ``swing``: (zeta, zeta_dot) to use instead of the estimate (oracle runs only).
-        A domain error of the swing estimator (the vehicles' geometry outside its frame) drops
-        the swing feedback for this step (counted in ``swing_dropped``, ``swing_error`` says
-        why); bad inputs (non-finite, not a unit quaternion, ...) raise ValueError.
+        An error of the swing estimator, a non-finite L1 or formation output is a flight event:
+        the node falls back (``fallback.py``: without the swing feedback, the baseline alone,
+        hover), ``level`` and ``setpoint_mode()`` say what it flies, ``transitions`` lists every
+        change; nothing raises. At level 3 the outputs are zeros (the autopilot holds).
         """
         agent = self.agent
         if agent == 1:
             l1_share = self._zeros  # not read
         else:
             l1_share = np.zeros(3) if share is None else _f64(share)
-        fs_started, lv_started = self._started()
         t, x1, x2 = float(t), e1.values, e2.values
         r_ref, v_ref = _f64(r_ref), _f64(v_ref)
         jump = _NO_JUMP if ref_jump is None else _f64(ref_jump)
         blk, lay = self._blk, self._lay
-        _fly((self,), lambda est, z, zd: node_kernel(agent, est, t, x1, x2, r_ref, v_ref, jump, l1_share, z, zd, blk,
-                                                     lay, fs_started, lv_started), swing)
+        estimate, z, zd = (1, 0.0, 0.0) if swing is None else (0, float(swing[0]), float(swing[1]))
+        code = 0
+        if self.chain.level == LEVEL_NOMINAL:  # the one kernel call of a nominal step
+            fs_started, lv_started = self._started()
+            code = node_kernel(agent, estimate, t, x1, x2, r_ref, v_ref, jump, l1_share, z, zd, blk, lay,
+                               fs_started, lv_started)
+            if code == 0 and _finite(blk[B_RES:B_RES + 9]):
+                self._take_swing(estimate == 1)
+                self._mark_l1()
+            else:
+                self._degraded(t, self._runner(t, x1, x2, r_ref, v_ref, jump, l1_share), x1, x2, swing, code,
+                               code == 0)
+        else:
+            self._degraded(t, self._runner(t, x1, x2, r_ref, v_ref, jump, l1_share), x1, x2, swing, 0, False)
         r = blk[B_RES:B_RES + 9].reshape(3, 3).copy()  # fresh arrays for the caller
         if agent == 2:
-            return r[0], l1_share, None
+            return r[0], (l1_share if self.chain.level < LEVEL_HOVER else np.zeros(3)), None
         return r[0], r[1], r[2]
 
 
-def _fly(nodes: tuple, kernel, swing) -> None:
-    """Run ``kernel(estimate, zeta, zeta_dot)`` (a node's or the pair's, returning code_1 +
-    1000 code_2) and do the nodes' bookkeeping, the same for one node and for both:
-    ``swing`` None: the estimator runs (estimate = 1); a domain error of node 1's estimator (the
-    kernel changed nothing) drops the swing feedback of every node for this step and runs the
-    kernel again with zeta = zeta_dot = 0. Else ``swing`` = (zeta, zeta_dot) is used (oracle)."""
-    if swing is None:
-        estimate, zeta, zeta_dot = 1, 0.0, 0.0
-    else:
-        estimate, zeta, zeta_dot = 0, float(swing[0]), float(swing[1])
-    code = kernel(estimate, zeta, zeta_dot)
-    if estimate and is_domain_error(code % 1000):
-        # a flight event, not a crash: this step flies without the swing feedback (zeta = 0)
-        for node in nodes:
-            node.drop_swing(code % 1000)
-        estimate = 0
-        code = kernel(0, 0.0, 0.0)
-    for node, c in zip(nodes, (code % 1000, code // 1000)):
-        node._finish(c, estimate)
+def _finite(x) -> bool:
+    """Every value of x finite (a sum is NaN or inf as soon as one is)."""
+    s = float(x.sum())
+    return s - s == 0.0
 
 
 def step_pair(node1: FormationNodeCore, node2: FormationNodeCore, t: float, e1: Estimate, e2: Estimate, r_ref,
@@ -382,11 +484,35 @@ def step_pair(node1: FormationNodeCore, node2: FormationNodeCore, t: float, e1: 
     """
     if node1.agent != 1 or node2.agent != 2:
         raise ValueError(f"step_pair: nodes of agents {node1.agent}, {node2.agent}; allowed 1 then 2")
-    fs_started, lv_started = node1._started()
     t, x1, x2 = float(t), e1.values, e2.values
     r_ref, v_ref = _f64(r_ref), _f64(v_ref)
     jump = _NO_JUMP if ref_jump is None else _f64(ref_jump)
     b1, l1, b2, l2 = node1._blk, node1._lay, node2._blk, node2._lay
-    _fly((node1, node2), lambda est, z, zd: pair_kernel(est, t, x1, x2, r_ref, v_ref, jump, z, zd, b1, l1, b2, l2,
-                                                        fs_started, lv_started), swing)
+    estimate, z, zd = (1, 0.0, 0.0) if swing is None else (0, float(swing[0]), float(swing[1]))
+    c1 = c2 = -1  # -1: not called
+    if node1.chain.level == LEVEL_NOMINAL and node2.chain.level == LEVEL_NOMINAL:  # one kernel call
+        fs_started, lv_started = node1._started()
+        code = pair_kernel(estimate, t, x1, x2, r_ref, v_ref, jump, z, zd, b1, l1, b2, l2, fs_started, lv_started)
+        if code == 0 and _finite(b1[B_RES:B_RES + 12]):
+            for node in (node1, node2):
+                node._take_swing(estimate == 1)
+            node1._mark_l1()
+            return b1[B_RES:B_RES + 12].reshape(4, 3).copy()
+        c1, c2 = code % 1000, (code // 1000 if code % 1000 == 0 else -1)
+    # a fallback (fallback.py): node 1, then node 2 with node 1's share (none from level 2 on), as
+    # the two processes do; what the pair call already did stands where it may
+    node1_ok = c1 == 0 and _finite(b1[B_RES:B_RES + 9])
+    if node1_ok:
+        node1._take_swing(estimate == 1)
+        node1._mark_l1()
+    else:
+        node1._degraded(t, node1._runner(t, x1, x2, r_ref, v_ref, jump, _NO_JUMP), x1, x2, swing, max(c1, 0),
+                        c1 == 0)
+    share = b1[B_RES + 6:B_RES + 9].copy() if node1.chain.level < LEVEL_BASELINE else np.zeros(3)
+    if node1_ok and c2 == 0 and _finite(b2[B_RES:B_RES + 3]):
+        node2._take_swing(estimate == 1)  # node 2's part of the pair call stands
+    else:  # c2 == 0: node 2's estimator took this step's sample in the pair call
+        node2._degraded(t, node2._runner(t, x1, x2, r_ref, v_ref, jump, share), x1, x2, swing, max(c2, 0),
+                        c2 == 0)
+    b1[B_RES + 9:B_RES + 12] = b2[B_RES:B_RES + 3]
     return b1[B_RES:B_RES + 12].reshape(4, 3).copy()

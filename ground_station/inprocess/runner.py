@@ -28,7 +28,9 @@ import numpy as np
 from contract.hil import payload_mass_kg
 from contract.timing import DECIMATION  # plant steps per formation step: 500 Hz / 100 Hz
 from autopilot.formation import pointmass_model as pm
-from autopilot.formation.core import FormationNodeCore, step_pair
+from autopilot.formation.core import FormationCore, FormationNodeCore, step_pair
+from autopilot.formation.fallback import HoverHold, count_transitions, mode_events
+from autopilot.protocols.messages import MODE_HOVER
 from autopilot.protocols.messages import E_HOVER, E_INNOV, E_POS, E_QUAT, E_RATIO, E_VEL
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
@@ -51,6 +53,25 @@ class RunResult:
     wall_s: float
 
 
+
+
+def fallback_indicators(stamps_s, modes, l1: bool) -> dict:
+    """indicators.json's fallback counts from both vehicles' formation Setpoint modes by step
+    (``fallback.count_transitions``): "fallbacks" {"vehicle1": {...}, "vehicle2": {...}},
+    "fallback_events" (how many level changes) and "degraded" (a vehicle left the nominal level).
+    The SITL's launcher computes the same from the setpoints the nodes logged."""
+    per = {f"vehicle{i + 1}": count_transitions(m, l1) for i, m in enumerate(modes)}
+    changes = sum(sum(v["entered"].values()) + v["recoveries"] for v in per.values())
+    degraded = any(any(v["steps"].values()) for v in per.values())
+    return {"fallbacks": per, "fallback_events": changes, "degraded": degraded}
+
+
+def fallback_event_lines(stamps_s, modes, l1: bool) -> list:
+    """(t [s], line) for every change of a vehicle's formation level (``fallback.mode_events``)."""
+    out = []
+    for i, m in enumerate(modes):
+        out += mode_events(stamps_s, m, i + 1, l1)
+    return sorted(out, key=lambda e: e[0])
 
 
 def mission_origin(home) -> tuple:
@@ -131,7 +152,12 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     lockstep = Lockstep(world, aps, omega_max_nom, truth.omega_max, round(truth.dt * 1e6))
     step_usec = lockstep.step_usec  # HIL time_usec per plant step (2000)
     pending = None  # the setpoints computed at the last formation step (setpoint_delay 1)
-    swing_dropped_now = False  # the swing feedback is dropped (a domain error of the estimator)
+    # the fallback chain (autopilot/formation/fallback.py): each node's Setpoint.mode per step,
+    # and each autopilot's position hold on a MODE_HOVER setpoint (autopilot_node.py's)
+    modes: tuple[list, list] = ([], [])
+    mode_t: list = []
+    hold_core = FormationCore("baseline", {k: values[k] for k in ("FORM_GAMMA_X", "FORM_GAMMA_Y")})  # the autopilot's
+    holds = [HoverHold(hold_core.trim_setpoint(i + 1, ref0)) for i in range(2)]
     for k in range(n_steps + 1):
         t = lockstep.sense(k)  # the plant at t_k, its sensors through the HIL encoding to the estimators
         if k % DECIMATION == 0:
@@ -175,15 +201,13 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
                 r1t, r2t = plant.position(0), plant.position(1)
                 oracle = (pm.swing_angle(r1t, r2t, r_l),
                           pm.swing_rate(r1t, r2t, r_l, plant.velocity(0), plant.velocity(1), v_l))
-            dropped_before = node1.swing_dropped
             res = step_pair(node1, node2, t, e1, e2, r_ref, v_ref, ref_jump, oracle)  # a_1, l1_1, l1_2, a_2
-            if node1.swing_dropped > dropped_before:  # the swing estimate left its domain
-                if not swing_dropped_now:
-                    events.append((t, f"swing estimate dropped: {node1.swing_error}"))
-                swing_dropped_now = True
-            elif swing_dropped_now:
-                swing_dropped_now = False
-                events.append((t, "swing estimate back"))
+            mode = (node1.setpoint_mode(), node2.setpoint_mode(share_missing=node1.level >= 2))
+            for node in nodes:  # a fallback or a recovery (the node process logs it; the events come
+                node.transitions.clear()  # from the setpoint modes below, as the SITL's launcher has them)
+            mode_t.append(t)
+            modes[0].append(mode[0])
+            modes[1].append(mode[1])
             # --- the log row: truth and estimates at t_k, the setpoints, L1 forces and swing used ---
             zeta_used = (node1.zeta, node1.zeta_dot) if oracle is None else oracle
             row = series.next_row()
@@ -196,14 +220,18 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             for (c_ht, c_ratio, c_innov), e in zip(C_HTE, (e1, e2)):  # what the Estimates carry in the SITL
                 x = e.values
                 log_row[c_ht], log_row[c_ratio], log_row[c_innov] = x[E_HOVER], x[E_RATIO], x[E_INNOV]
-            if setpoint_delay == 0:
-                ap1.set_accel_setpoint(res[0])
-                ap2.set_accel_setpoint(res[3])
-            else:  # this step flies the previous step's setpoints (the trim at step 0)
-                if pending is not None:
-                    ap1.set_accel_setpoint(pending[0])
-                    ap2.set_accel_setpoint(pending[1])
-                pending = (res[0], res[3])
+            now = (res[0], res[3], mode)
+            fly = now if setpoint_delay == 0 else pending  # else the previous step's (the trim at step 0)
+            if fly is not None:
+                for i, (ap, hold, e) in enumerate(zip(aps, holds, (e1, e2))):
+                    if fly[2][i] == MODE_HOVER:  # the autopilot's position hold (autopilot_node.py)
+                        if not hold.active:
+                            hold.start(e.position)
+                        ap.set_accel_setpoint(hold.setpoint(e.position, e.velocity))
+                    else:
+                        hold.stop()
+                        ap.set_accel_setpoint(fly[i])
+            pending = now
             if progress and t - last_print >= 10.0:
                 last_print = t
                 print(f"  t = {t:6.1f} s / {s.duration_s:.0f} s", file=sys.stderr, flush=True)
@@ -223,4 +251,6 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     ind.update({"scenario": s.name, "controller": controller, "seed": seed, "nav": nav, "swing": swing,
                 "waypoints_timed_out": len(mission.timed_out), "mission_finished": bool(mission.finished),
                 "swing_dropped_steps": node1.swing_dropped})
+    ind.update(fallback_indicators(mode_t, modes, controller == "l1"))
+    events = sorted(events + fallback_event_lines(mode_t, modes, controller == "l1"), key=lambda e: e[0])
     return RunResult(ind, series, events, time.perf_counter() - wall0)
