@@ -514,5 +514,6 @@ def step_pair(node1: FormationNodeCore, node2: FormationNodeCore, t: float, e1: 
     else:  # c2 == 0: node 2's estimator took this step's sample in the pair call
         node2._degraded(t, node2._runner(t, x1, x2, r_ref, v_ref, jump, share), x1, x2, swing, max(c2, 0),
                         c2 == 0)
+    b1[B_RES + 6:B_RES + 9] = share if node2.chain.level < LEVEL_HOVER else 0.0  # what node 2 flew (its step's l1)
     b1[B_RES + 9:B_RES + 12] = b2[B_RES:B_RES + 3]
     return b1[B_RES:B_RES + 12].reshape(4, 3).copy()

@@ -216,3 +216,48 @@ class HoverHold:
         """The hold's acceleration setpoint (3,) [m/s^2] at the estimated position and velocity."""
         from autopilot.control.vehicle import position_hold_setpoint
         return position_hold_setpoint(self.a_trim, HOLD_KP, HOLD_KD, self.hold_position, position, velocity)
+
+
+class SetpointFollower:
+    """The autopilot's end of the chain: what the vehicle flies from the formation Setpoint of
+    a step (``setpoint``: its ``mode`` and ``accel``), or from none (None: the inbox went stale,
+    a formation node stopped answering). A MODE_HOVER setpoint or none: the position hold
+    (:class:`HoverHold`, from the position of the first such step); any other: its acceleration.
+    Each change is told as (severity, STATUSTEXT, log line): the mode changes of
+    :func:`mode_change_text`, "formation lost" and "formation setpoints back".
+
+    a_trim (3,) [m/s^2]: the setpoint that holds the vehicle at rest."""
+
+    def __init__(self, a_trim):
+        self.hold = HoverHold(a_trim)
+        self.mode: int | None = None  # the last setpoint's mode (None: none yet)
+        self.stale = False  # the last step had no setpoint
+        self.changes = 0  # how many changes were told
+
+    def fly(self, t_s: float, setpoint, position, velocity) -> tuple[np.ndarray, list]:
+        """(acceleration setpoint (3,) [m/s^2], [(severity, text, log line)]) for the step at t_s
+        [s] with the vehicle's estimated position and velocity (3,) NED [m, m/s]."""
+        notes = []
+        if setpoint is None:
+            if not self.stale:
+                notes.append(("WARNING", "formation lost: holding position",
+                              f"no formation setpoint at t = {t_s:.2f} s: holding position"))
+            self.stale = True
+            hover = True
+        else:
+            if self.stale:
+                notes.append(("INFO", "formation setpoints back", f"formation setpoints back at t = {t_s:.2f} s"))
+            self.stale = False
+            said = mode_change_text(self.mode, int(setpoint.mode))
+            if said is not None:
+                notes.append((said[0], said[1], f"t = {t_s:.2f} s: {said[1]} (setpoint mode {self.mode} -> "
+                              f"{setpoint.mode})"))
+            self.mode = int(setpoint.mode)
+            hover = setpoint.mode & 3 == MODE_HOVER
+        self.changes += len(notes)
+        if not hover:
+            self.hold.stop()
+            return setpoint.accel, notes
+        if not self.hold.active:
+            self.hold.start(position)
+        return self.hold.setpoint(position, velocity), notes

@@ -63,7 +63,8 @@ from autopilot.protocols.mission_protocol import MissionProtocol, MissionSetCurr
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
 from autopilot.protocols.param_server import ParamServer  # noqa: E402
 from autopilot.params import parse_assignments  # noqa: E402
-from autopilot.control.vehicle import VehicleAutopilot, position_hold_setpoint, vehicle_options  # noqa: E402
+from autopilot.control.vehicle import VehicleAutopilot, vehicle_options  # noqa: E402
+from autopilot.formation.fallback import SetpointFollower  # noqa: E402
 from autopilot.links.zenoh_link import AHEAD_USEC, ZenohLink, declare_alive, wait_alive  # noqa: E402
 
 SENSOR_ID = hil.SENSOR.id
@@ -72,7 +73,6 @@ SENSOR_ID = hil.SENSOR.id
 PHASES = ("wait_hil", "estimator", "formation", "control_reply")
 SPIN_S = 200e-6  # s, default: poll the HIL link this long (yielding the CPU) before sleeping in select()
 RESEND_S = 0.1  # s (wall) without the setpoint: publish this step's Estimate (and Reference) again
-HOLD_KP, HOLD_KD = 1.0, 2.0  # 1/s^2, 1/s: the position-hold fallback (critically damped at 1 rad/s)
 
 
 class LinkLost(Exception):
@@ -241,8 +241,8 @@ class Node:
         self.mode = "HOLD"
         self.failures: list[InjectFailure] = []
         self.gps = None
-        self.fallback = False
-        self.hold_position = None
+        self.fallback = False  # the setpoint inbox went stale (no setpoint within --setpoint-timeout)
+        self.follower = SetpointFollower(self.a_trim)  # what the vehicle flies from the formation's setpoints
         self.reference = (self.start_reference.copy(), np.zeros(3))
         self.hil: HilClient | None = None
         self.last_reference: bytes | None = None  # Agent 1: this step's Reference
@@ -427,22 +427,17 @@ class Node:
         sp = self._wait_setpoint(sp_stamp)
         if sp is not None:
             self.had_setpoint = True
-            if self.fallback:
-                self.log(f"formation setpoints back at t = {t:.2f} s")
-                self.gcs.statustext(mavlink.MAV_SEVERITY_INFO, "formation setpoints back")
-            self.fallback = False
-            self.ap.set_accel_setpoint(sp.accel)
-        else:
-            if not self.fallback:
-                self.hold_position = sample.position.copy()
-                waited = self.a.setpoint_timeout if self.had_setpoint else self.a.first_setpoint_timeout
-                self.log(f"no formation setpoint for t = {sp_stamp * 1e-6:.2f} s within {waited:g} s: "
-                         "holding position")
-                self.gcs.statustext(mavlink.MAV_SEVERITY_WARNING, "formation lost: holding position")
-            self.fallback = True
-            hold = position_hold_setpoint(self.a_trim, HOLD_KP, HOLD_KD, self.hold_position, sample.position,
-                                          sample.velocity)
-            self.ap.set_accel_setpoint(hold)
+        elif not self.fallback:
+            waited = self.a.setpoint_timeout if self.had_setpoint else self.a.first_setpoint_timeout
+            self.log(f"no formation setpoint for t = {sp_stamp * 1e-6:.2f} s within {waited:g} s")
+        # the fallback chain's end (autopilot/formation/fallback.py): a MODE_HOVER setpoint or none
+        # is the position hold; each change is a STATUSTEXT and a log line
+        accel, notes = self.follower.fly(t, sp, sample.position, sample.velocity)
+        for severity, text, line in notes:
+            self.log(line)
+            self.gcs.statustext(getattr(mavlink, f"MAV_SEVERITY_{severity}"), text)
+        self.fallback = self.follower.stale
+        self.ap.set_accel_setpoint(accel)
 
     def _after_formation_step(self, t_us: int, t: float) -> None:
         """After the reply: this step's Estimate and Reference out (FORM_SP_DELAY 1: they are

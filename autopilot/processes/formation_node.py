@@ -40,7 +40,8 @@ from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
 from autopilot.params import parse_assignments
 from autopilot.protocols.message_log import write_record
-from autopilot.protocols.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
+from autopilot.formation.fallback import LEVEL_BASELINE
+from autopilot.protocols.messages import MODE_HOVER, Estimate, L1Share, Reference, Setpoint
 from contract.exit_codes import EXIT_OK
 from contract.ports import ZENOH_PORT_BASE
 from contract.step_trace import StepTrace
@@ -86,13 +87,15 @@ def wait_or_resend(box, stamp: int, timeout_s: float, resend, spin_s: float = SP
 
 
 def wait_share(share_box: Inbox, setpoint_1_box: Inbox, stamp: int, timeout_s: float, spin_s: float = SPIN_S):
-    """Node 2: the L1Share stamped ``stamp``, or None when it is missing: node 1's Setpoint of the
-    same stamp came without it (both boxes share one channel and the share precedes the setpoint
-    on node 1's session, so the share would be there), or neither came within ``timeout_s`` s of
-    wall time. The normal path returns as the share arrives."""
+    """Node 2: (the L1Share stamped ``stamp`` or None, heard). The share is None when it is
+    missing: node 1's Setpoint of the same stamp came without it (both boxes share one channel
+    and the share precedes the setpoint on node 1's session, so the share would be there), or
+    neither came within ``timeout_s`` s of wall time (heard False: node 1 is silent). The normal
+    path returns as the share arrives."""
     share_box.channel.wait_until(lambda: share_box.has(stamp) or setpoint_1_box.has(stamp), timeout_s, spin_s)
-    setpoint_1_box.take(stamp)
-    return share_box.take(stamp)
+    sp1 = setpoint_1_box.take(stamp)
+    share = share_box.take(stamp)
+    return share, share is not None or sp1 is not None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -188,8 +191,8 @@ def main(argv=None) -> int:
     stamp = 0
     share_missing = False
     share_seen = False
+    node1_silent = False  # node 1 sent nothing for a whole --share-timeout: do not wait for it each step
     share_cut = False
-    swing_off = False  # the last step flew without the swing feedback
     bad_inputs = 0  # steps whose inputs the formation could not use (no setpoint sent)
     seq = 0
     try:
@@ -211,13 +214,16 @@ def main(argv=None) -> int:
             w1 = time.perf_counter()
             t = stamp * 1e-6
             share = None
-            mode = MODE_L1 if a.controller == "l1" else MODE_BASELINE
             if share_box is not None:
                 # until node 1 has answered once, wait as long as for the estimates (start-up)
-                msg = wait_share(share_box, sp1_box, stamp, a.share_timeout if share_seen else a.data_timeout, spin_s)
+                wait_s = 0.0 if node1_silent else a.share_timeout if share_seen else a.data_timeout
+                msg, heard = wait_share(share_box, sp1_box, stamp, wait_s, spin_s)
                 share_seen = True
+                if heard == node1_silent:
+                    print(f"{tag} formation node 1 " + ("heard again" if heard else f"silent for {wait_s:g} s")
+                          + f" at t = {t:.2f} s", file=sys.stderr, flush=True)
+                node1_silent = not heard
                 if msg is None:
-                    mode = MODE_BASELINE
                     if not share_missing:
                         print(f"{tag} L1 share missing at t = {t:.2f} s: flying the baseline alone",
                               file=sys.stderr, flush=True)
@@ -232,26 +238,23 @@ def main(argv=None) -> int:
                 node.set_payload_mass(ref.payload_mass_kg)  # FORM_MASS_FF: the mission's USER_1 fired
                 print(f"{tag} trim forces for a {ref.payload_mass_kg:.1f} kg payload from t = {t:.2f} s "
                       "(FORM_MASS_FF)", file=sys.stderr, flush=True)
-            dropped_before = node.swing_dropped
+            # a domain error is a flight event: the core falls back (fallback.py) and never raises
+            # on data; anything else it raises still becomes a hover setpoint, not a dead node
             try:
                 accel, l1_own, l1_other = node.step(t, e1, e2, ref.position, ref.velocity,
                                                     ref.jump if np.any(ref.jump) else None, share=share)
-            except ValueError as e:  # inputs the formation cannot use: no setpoint, the autopilot holds
+                mode = node.setpoint_mode(share_missing=expect_share and share is None)
+            except Exception as e:  # noqa: BLE001 (a flight, not a traceback)
                 bad_inputs += 1
                 if bad_inputs <= 3 or bad_inputs % 1000 == 0:
-                    print(f"{tag} t = {t:.2f} s: no setpoint ({e}); {bad_inputs} such steps", file=sys.stderr,
-                          flush=True)
-                seq += 1
-                stamp += PERIOD_USEC
-                continue
-            if node.swing_dropped > dropped_before and not swing_off:
-                print(f"{tag} swing estimate dropped at t = {t:.2f} s: {node.swing_error}; flying without "
-                      "the swing feedback", file=sys.stderr, flush=True)
-            elif swing_off and node.swing_dropped == dropped_before:
-                print(f"{tag} swing estimate back at t = {t:.2f} s", file=sys.stderr, flush=True)
-            swing_off = node.swing_dropped > dropped_before
+                    print(f"{tag} t = {t:.2f} s: formation step failed ({type(e).__name__}: {e}): hover setpoint; "
+                          f"{bad_inputs} such steps", file=sys.stderr, flush=True)
+                accel, l1_own, l1_other, mode = np.zeros(3), np.zeros(3), None, MODE_HOVER
+            for tr in node.transitions:  # each fallback and recovery: one log line (the autopilot tells the GCS)
+                print(f"{tag} t = {t:.2f} s: {tr.text()}", file=sys.stderr, flush=True)
+            node.transitions.clear()
             last_out.clear()
-            if a.agent == 1 and l1_other is not None:
+            if a.agent == 1 and l1_other is not None and node.level < LEVEL_BASELINE:
                 cut = drop_us is not None and drop_us[0] <= stamp < drop_us[1]
                 if cut and not share_cut:
                     print(f"{tag} L1 share withheld from t = {t:.2f} s (--drop-share-window)", file=sys.stderr,

@@ -29,20 +29,26 @@ from contract.hil import payload_mass_kg
 from contract.timing import DECIMATION  # plant steps per formation step: 500 Hz / 100 Hz
 from autopilot.formation import pointmass_model as pm
 from autopilot.formation.core import FormationCore, FormationNodeCore, step_pair
-from autopilot.formation.fallback import HoverHold, count_transitions, mode_events
-from autopilot.protocols.messages import MODE_HOVER
+from autopilot.formation.fallback import SetpointFollower
 from autopilot.protocols.messages import E_HOVER, E_INNOV, E_POS, E_QUAT, E_RATIO, E_VEL
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
 from autopilot.mission.executor import MissionExecutor, mission_options
 from autopilot.control.vehicle import VehicleAutopilot, vehicle_options
-from ground_station.reports.indicators import compute_indicators
+from ground_station.reports.indicators import compute_indicators, fallback_event_lines, fallback_indicators
 from ground_station.missions.mission_build import build_items, default_home
 from ground_station.scenario import Scenario
 from ground_station.reports.timeseries import C_HTE, TimeSeries, write_closed_loop_row
 from ground_station.inprocess.lockstep import Lockstep
 from simulator.plant.world_config import WorldConfig, build_world
 
+
+
+@dataclass(frozen=True)
+class _Setpoint:
+    """What ``SetpointFollower.fly`` reads of a formation Setpoint: its mode and acceleration."""
+    mode: int
+    accel: np.ndarray
 
 
 @dataclass
@@ -53,25 +59,6 @@ class RunResult:
     wall_s: float
 
 
-
-
-def fallback_indicators(stamps_s, modes, l1: bool) -> dict:
-    """indicators.json's fallback counts from both vehicles' formation Setpoint modes by step
-    (``fallback.count_transitions``): "fallbacks" {"vehicle1": {...}, "vehicle2": {...}},
-    "fallback_events" (how many level changes) and "degraded" (a vehicle left the nominal level).
-    The SITL's launcher computes the same from the setpoints the nodes logged."""
-    per = {f"vehicle{i + 1}": count_transitions(m, l1) for i, m in enumerate(modes)}
-    changes = sum(sum(v["entered"].values()) + v["recoveries"] for v in per.values())
-    degraded = any(any(v["steps"].values()) for v in per.values())
-    return {"fallbacks": per, "fallback_events": changes, "degraded": degraded}
-
-
-def fallback_event_lines(stamps_s, modes, l1: bool) -> list:
-    """(t [s], line) for every change of a vehicle's formation level (``fallback.mode_events``)."""
-    out = []
-    for i, m in enumerate(modes):
-        out += mode_events(stamps_s, m, i + 1, l1)
-    return sorted(out, key=lambda e: e[0])
 
 
 def mission_origin(home) -> tuple:
@@ -157,7 +144,7 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     modes: tuple[list, list] = ([], [])
     mode_t: list = []
     hold_core = FormationCore("baseline", {k: values[k] for k in ("FORM_GAMMA_X", "FORM_GAMMA_Y")})  # the autopilot's
-    holds = [HoverHold(hold_core.trim_setpoint(i + 1, ref0)) for i in range(2)]
+    followers = [SetpointFollower(hold_core.trim_setpoint(i + 1, ref0)) for i in range(2)]
     for k in range(n_steps + 1):
         t = lockstep.sense(k)  # the plant at t_k, its sensors through the HIL encoding to the estimators
         if k % DECIMATION == 0:
@@ -220,17 +207,11 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             for (c_ht, c_ratio, c_innov), e in zip(C_HTE, (e1, e2)):  # what the Estimates carry in the SITL
                 x = e.values
                 log_row[c_ht], log_row[c_ratio], log_row[c_innov] = x[E_HOVER], x[E_RATIO], x[E_INNOV]
-            now = (res[0], res[3], mode)
+            now = (_Setpoint(mode[0], res[0]), _Setpoint(mode[1], res[3]))
             fly = now if setpoint_delay == 0 else pending  # else the previous step's (the trim at step 0)
-            if fly is not None:
-                for i, (ap, hold, e) in enumerate(zip(aps, holds, (e1, e2))):
-                    if fly[2][i] == MODE_HOVER:  # the autopilot's position hold (autopilot_node.py)
-                        if not hold.active:
-                            hold.start(e.position)
-                        ap.set_accel_setpoint(hold.setpoint(e.position, e.velocity))
-                    else:
-                        hold.stop()
-                        ap.set_accel_setpoint(fly[i])
+            if fly is not None:  # what each autopilot process flies from it (a MODE_HOVER setpoint: its hold)
+                for ap, follower, sp, e in zip(aps, followers, fly, (e1, e2)):
+                    ap.set_accel_setpoint(follower.fly(t, sp, e.position, e.velocity)[0])
             pending = now
             if progress and t - last_print >= 10.0:
                 last_print = t

@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from autopilot.formation.fallback import count_transitions, mode_events
+
 
 def _trapezoid(y: np.ndarray, t: np.ndarray) -> float:
     if len(t) < 2:
@@ -63,3 +65,23 @@ PAPER_TABLES = {
     "tc2": {"baseline": {"t_m": 143.89, "e_p_av": 7.88, "e_p_max": 31.11, "E_prop": 1245.10},
             "l1": {"t_m": 126.96, "e_p_av": 5.42, "e_p_max": 28.80, "E_prop": 1116.60}},
 }
+
+
+def fallback_indicators(stamps_s, modes, l1: bool) -> dict:
+    """indicators.json's fallback counts from both vehicles' formation Setpoint modes by step
+    (``fallback.count_transitions``): "fallbacks" {"vehicle1": {...}, "vehicle2": {...}},
+    "fallback_events" (how many level changes) and "degraded" (a vehicle left the nominal level).
+    The SITL's launcher computes the same from the setpoints the nodes logged
+    (``sitl/reporting.py``)."""
+    per = {f"vehicle{i + 1}": count_transitions(m, l1) for i, m in enumerate(modes)}
+    changes = sum(sum(v["entered"].values()) + v["recoveries"] for v in per.values())
+    degraded = any(any(v["steps"].values()) for v in per.values())
+    return {"fallbacks": per, "fallback_events": changes, "degraded": degraded}
+
+
+def fallback_event_lines(stamps_s, modes, l1: bool) -> list:
+    """(t [s], line) for every change of a vehicle's formation level (``fallback.mode_events``)."""
+    out = []
+    for i, m in enumerate(modes):
+        out += mode_events(stamps_s, m, i + 1, l1)
+    return sorted(out, key=lambda e: e[0])
