@@ -23,7 +23,9 @@ from them).
 
 Fault injection for tests (deterministic, simulation time): ``--drop-share-window START END``
 makes node 1 withhold the L1 share for the stamps START <= t < END [s] (a cut of Agent 1's L1
-messages to Agent 2; node 1 logs the start and the end of the cut).
+messages to Agent 2; node 1 logs the start and the end of the cut). ``--forge-estimate T AGENT
+DN DE DD``: the step stamped T [s] uses AGENT's Estimate moved by (DN, DE, DD) m NED, as one
+forged sample would be (give it to both nodes; ``runner.run(forge=...)`` flies the same).
 """
 from __future__ import annotations
 
@@ -41,7 +43,7 @@ from autopilot.protocols.param_server import ParamServer
 from autopilot.params import parse_assignments
 from autopilot.protocols.message_log import write_record
 from autopilot.formation.fallback import LEVEL_BASELINE
-from autopilot.protocols.messages import MODE_HOVER, Estimate, L1Share, Reference, Setpoint
+from autopilot.protocols.messages import E_POS, MODE_HOVER, Estimate, L1Share, Reference, Setpoint
 from contract.exit_codes import EXIT_OK
 from contract.ports import ZENOH_PORT_BASE
 from contract.step_trace import StepTrace
@@ -123,7 +125,18 @@ def build_parser() -> argparse.ArgumentParser:
                          "names this node does not use are accepted and ignored (the vehicles' own)")
     ap.add_argument("--drop-share-window", type=float, nargs=2, default=None, metavar=("START", "END"),
                     help="node 1 only, fault injection: withhold the L1 share for START <= t < END [s sim time]")
+    ap.add_argument("--forge-estimate", type=float, nargs=5, default=None, metavar=("T", "AGENT", "DN", "DE", "DD"),
+                    help="fault injection: the step stamped T [s sim time] uses AGENT's estimate moved by "
+                         "(DN, DE, DD) m NED (one forged sample)")
     return ap
+
+
+def forged(e: Estimate, offset_m) -> Estimate:
+    """A copy of Estimate ``e`` with its position moved by ``offset_m`` (3,) [m] NED (the
+    runner's ``forge`` does the same)."""
+    values = e.values.copy()
+    values[E_POS:E_POS + 3] += np.asarray(offset_m, float)
+    return Estimate.from_values(e.agent, e.time_usec, values, e.seq)
 
 
 def main(argv=None) -> int:
@@ -134,6 +147,9 @@ def main(argv=None) -> int:
         if a.agent != 1 or not 0.0 <= lo < hi:
             ap.error(f"--drop-share-window {lo:g} {hi:g}: node 1 only, with 0 <= START < END [s]")
     drop_us = None if a.drop_share_window is None else tuple(round(x * 1e6) for x in a.drop_share_window)
+    if a.forge_estimate is not None and (a.forge_estimate[1] not in (1.0, 2.0) or a.forge_estimate[0] < 0.0):
+        ap.error(f"--forge-estimate: T >= 0 s and AGENT 1 or 2; got {a.forge_estimate[:2]}")
+    forge_us = None if a.forge_estimate is None else round(a.forge_estimate[0] * 1e6)
     if not 0.0 <= a.spin_us <= 1e5:
         ap.error(f"--spin-us {a.spin_us:g}: allowed 0 .. 100000 us")
     spin_s = a.spin_us * 1e-6
@@ -213,6 +229,13 @@ def main(argv=None) -> int:
                 continue
             w1 = time.perf_counter()
             t = stamp * 1e-6
+            if forge_us is not None and stamp == forge_us:  # --forge-estimate: one forged sample
+                if a.forge_estimate[1] == 1.0:
+                    e1 = forged(e1, a.forge_estimate[2:])
+                else:
+                    e2 = forged(e2, a.forge_estimate[2:])
+                print(f"{tag} t = {t:.2f} s: forged estimate of agent {a.forge_estimate[1]:.0f} "
+                      f"(--forge-estimate)", file=sys.stderr, flush=True)
             share = None
             if share_box is not None:
                 # until node 1 has answered once, wait as long as for the estimates (start-up)

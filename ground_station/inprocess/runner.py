@@ -30,7 +30,7 @@ from contract.timing import DECIMATION  # plant steps per formation step: 500 Hz
 from autopilot.formation import pointmass_model as pm
 from autopilot.formation.core import FormationCore, FormationNodeCore, step_pair
 from autopilot.formation.fallback import SetpointFollower
-from autopilot.protocols.messages import E_HOVER, E_INNOV, E_POS, E_QUAT, E_RATIO, E_VEL
+from autopilot.protocols.messages import Estimate, E_HOVER, E_INNOV, E_POS, E_QUAT, E_RATIO, E_VEL
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
 from autopilot.mission.executor import MissionExecutor, mission_options
@@ -82,7 +82,7 @@ def run_params(s: Scenario, params: dict | None = None) -> dict:
 
 def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf", swing: str = "estimator",
         progress: bool = False, unmatched: str = "dynamic", setpoint_delay: int | None = None,
-        params: dict | None = None) -> RunResult:
+        params: dict | None = None, forge: tuple | None = None) -> RunResult:
     """Fly scenario ``s`` with ``controller`` ("baseline" | "l1"); returns indicators and the log.
 
     ``params``: parameter values by name (``--param``), over the scenario file's own; each acts
@@ -90,7 +90,9 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     the autopilots, formation gains and FORM_MASS_FF in the formation nodes, MIS_* in the mission).
     ``setpoint_delay``: formation periods between the estimates a setpoint is computed from and
     its use (FORM_SP_DELAY, default 1, as the autopilot process applies them); it overrides
-    the parameter."""
+    the parameter. ``forge``: (t [s], agent, offset (3,) [m]): the formation step stamped t uses
+    that agent's estimate moved by offset, one forged sample (the formation nodes'
+    ``--forge-estimate``; the mission keeps the true one, as in the SITL)."""
     if nav not in ("ekf", "oracle"):
         raise ValueError(f"nav {nav!r}: allowed 'ekf' or 'oracle'")
     if swing not in ("estimator", "oracle"):
@@ -182,6 +184,12 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             # --- formation nodes: node 1 (baseline + L1 for both), then node 2 with its share
             # (a zero ref_jump is no jump), in one kernel call: the numbers of node1.step,
             # node2.step(share=...) in the formation node processes ---
+            if forge is not None and t_us == round(forge[0] * 1e6):  # one forged sample (--forge-estimate)
+                e = e1 if forge[1] == 1 else e2
+                values = e.values.copy()  # a new sample: the mission's (agent2_prev) stays the true one
+                values[E_POS:E_POS + 3] += np.asarray(forge[2], float)
+                e = Estimate.from_values(e.agent, e.time_usec, values, e.seq)
+                e1, e2 = (e, e2) if forge[1] == 1 else (e1, e)
             oracle = None
             if swing == "oracle":
                 r_l, v_l = plant.payload_position(), plant.payload_velocity()

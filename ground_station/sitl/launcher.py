@@ -31,7 +31,7 @@ import sys
 import threading
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from autopilot.links.zenoh_link import wait_alive
@@ -44,7 +44,7 @@ from ground_station.reports.timeseries import TimeSeries
 from ground_station.scenario import Scenario
 from ground_station.sitl import trust
 from ground_station.sitl.recording import Recorder, series_from_logs, write_setpoints
-from ground_station.sitl.reporting import cut_at, fault_event, mission_end_s, sitl_indicators
+from ground_station.sitl.reporting import cut_at, fault_event, mission_end_s, sitl_fallbacks, sitl_indicators
 from ground_station.sitl.supervision import (Processes, SitlError, SitlInterrupted, busy_ports, describe_exit,
                                              extra_args, outcome, start_children)
 from ground_station.sitl.warm_up import numba_cache_is_cold, warm_up_cores
@@ -77,6 +77,8 @@ class _Flight:
     finished_at: float | None = None  # s, when the launcher saw the mission finished (it ended the run)
     interrupted: bool = False  # SIGINT or SIGTERM
     startup_s: float = math.nan
+    statustexts: list = field(default_factory=list)  # [(t [s], line)]: the vehicles' STATUSTEXT, lost children
+    lost: dict = field(default_factory=dict)  # formation node -> why it is gone (the run goes on, degraded)
 
 
 def param_arguments(s: Scenario, params: dict | None) -> list[str]:
@@ -160,7 +162,15 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
         mission_end = mission_end_s(rec.data["reference"])  # t_m and the series end there, as in slung run
         cut_at(ts, mission_end)
     ind = sitl_indicators(s, controller, seed, ts, mission_end, serve, flight.startup_s, sim_summary)
-    return SitlResult(ind, ts, flight.events or [], time.perf_counter() - wall0, flight.startup_s)
+    fallback_ind, fallback_events = sitl_fallbacks(rec.data["setpoint"], controller == "l1", flight.lost,
+                                                   mission_end)
+    ind.update(fallback_ind)
+    events = sorted((flight.events or []) + fallback_events + flight.statustexts, key=lambda e: e[0])
+    if progress and ind["degraded"]:
+        print(f"[sitl] the run completed degraded: {ind['fallback_events']} fallback transitions"
+              + (f"; gone: {', '.join(f'{n} ({w})' for n, w in flight.lost.items())}" if flight.lost else ""),
+              file=sys.stderr, flush=True)
+    return SitlResult(ind, ts, events, time.perf_counter() - wall0, flight.startup_s)
 
 
 def _simulator_summary(out: Path, serve: bool, finished_at: float | None, duration_s: float | None,
@@ -210,7 +220,7 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
                 gcs.close()  # the port is the outside ground station's now (QGC, MAVProxy, a script)
                 print(f"[sitl] serving: ground stations on udp {HOST}:{ports.gcs}; Ctrl-C stops", file=sys.stderr,
                       flush=True)
-                while outcome(procs, started=True) is None:
+                while outcome(procs, started=True, tolerated=FORMATION_NODES) is None:
                     procs.wait_change(POLL_S)
                     rec.poll()
             else:
@@ -269,20 +279,116 @@ def _start_mission(gcs: GroundStation, s: Scenario, home, events: list) -> None:
 def _follow(gcs: GroundStation, s: Scenario, procs: Processes, rec: Recorder, flight: _Flight,
             progress: bool) -> None:
     """Until the simulator ends (its duration) or the mission finished (``stop:
-    mission_complete``: the simulator is stopped then): progress from the recorded Reference."""
+    mission_complete``: the simulator is stopped then): progress from the recorded Reference,
+    the vehicles' STATUSTEXT, and each child's liveness (:func:`_watch_children`)."""
     last_print = -PROGRESS_EVERY_S
-    while outcome(procs, started=True) is None:
+    watch = _Liveness()
+    while outcome(procs, started=True, tolerated=FORMATION_NODES) is None:
         # sleep, then read what came: a process blocked on the socket would be woken
         # by every telemetry datagram (a wake-up costs the busy cores ~50 us)
         time.sleep(POLL_S)
-        gcs.poll(0.0)
+        msgs = gcs.poll(0.0)
         rec.poll()
         ref = rec.latest_reference
+        t = ref.time_usec * 1e-6 if ref is not None else 0.0
+        _take_statustexts(msgs, t, flight, progress)
+        _watch_children(procs, rec, flight, watch, t, progress)
         if ref is not None:
-            t = ref.time_usec * 1e-6
             if progress and t - last_print >= PROGRESS_EVERY_S:
                 last_print = t
                 print(f"  t = {t:6.1f} s", file=sys.stderr, flush=True)
             if s.stop == "mission_complete" and ref.finished and flight.finished_at is None:
                 flight.finished_at = t
                 procs.stop(["simulator"])  # the mission is done: end the run here
+
+
+FORMATION_NODES = ("formation1", "formation2")  # their end is a flight event: the vehicle holds position
+LIVENESS_EVERY_S = 1.0  # s (wall) between two looks at every child's state
+STOPPED_LOOKS = 2  # consecutive looks a child must be stopped (state T) to have stopped answering
+STALL_S = 15.0  # s (wall) without a new Reference: the lockstep stalls; ask every child's Zenoh liveliness
+
+
+@dataclass
+class _Liveness:
+    """The launcher's per-child liveness watch (wall clock: the launcher is no lockstep member)."""
+    next_look: float = 0.0
+    stopped_looks: dict = None
+    last_stamp: int = -1
+    last_change: float = 0.0
+
+    def __post_init__(self):
+        self.stopped_looks = {}
+        self.last_change = time.monotonic()
+
+
+def _take_statustexts(msgs, t: float, flight: _Flight, progress: bool) -> None:
+    """The vehicles' STATUSTEXT (fallbacks, failures, the mission) as events at the latest
+    Reference's time t [s] (when the ground station received them)."""
+    for m in msgs:
+        if m.get_type() != "STATUSTEXT":
+            continue
+        sev = _SEVERITY.get(int(m.severity), str(m.severity))
+        text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
+        line = f"vehicle {m.get_srcSystem()} STATUSTEXT {sev}: {text.rstrip(chr(0))}"
+        flight.statustexts.append((t, line))
+        if progress and sev in ("CRITICAL", "WARNING"):
+            print(f"[sitl] t = {t:.2f} s: {line}", file=sys.stderr, flush=True)
+
+
+_SEVERITY = {0: "EMERGENCY", 1: "ALERT", 2: "CRITICAL", 3: "ERROR", 4: "WARNING", 5: "NOTICE", 6: "INFO", 7: "DEBUG"}
+
+
+def _watch_children(procs: Processes, rec: Recorder, flight: _Flight, watch: _Liveness, t: float,
+                    progress: bool) -> None:
+    """Per-child liveness. A formation node that ended or stopped answering is a fallback (its
+    vehicle holds position on its own, the other flies on): an event, counted, the run goes on
+    as degraded. An autopilot or the simulator that stopped answering (stopped, state T) stalls
+    the lockstep for everyone: SitlError naming it, not the process that noticed. Without a new
+    Reference for STALL_S the children's Zenoh liveliness names the ones gone."""
+    for n, code in procs.dead():
+        if n in FORMATION_NODES and n not in flight.lost:
+            _lose(flight, n, t, f"ended ({describe_exit(code)}): {procs.last_line(n)}", progress)
+    now = time.monotonic()
+    ref = rec.latest_reference
+    stamp = ref.time_usec if ref is not None else -1
+    if stamp != watch.last_stamp:
+        watch.last_stamp, watch.last_change = stamp, now
+    if now < watch.next_look:
+        return
+    watch.next_look = now + LIVENESS_EVERY_S
+    stopped = set(procs.stopped())
+    for n in list(watch.stopped_looks):
+        if n not in stopped:
+            del watch.stopped_looks[n]
+    for n in stopped:
+        watch.stopped_looks[n] = watch.stopped_looks.get(n, 0) + 1
+        if watch.stopped_looks[n] < STOPPED_LOOKS:
+            continue
+        why = f"stopped answering (process state T: stopped by a signal, e.g. SIGSTOP) at t = {t:.2f} s"
+        if n in FORMATION_NODES:
+            if n not in flight.lost:
+                _lose(flight, n, t, why, progress)
+        else:
+            raise SitlError(f"process {n} {why}; the lockstep waits for it (pid {procs.procs[n].pid})")
+    if ref is not None and now - watch.last_change > STALL_S:
+        watch.last_change = now  # ask again only after another STALL_S
+        names = [n for n in ("autopilot1", "autopilot2", "formation1", "formation2") if procs.code(n) is None]
+        gone = wait_alive(rec.link, names, 1.0)
+        if progress:
+            print(f"[sitl] no new Reference for {STALL_S:g} s at t = {t:.2f} s; not answering on Zenoh: "
+                  f"{', '.join(gone) or 'none'}", file=sys.stderr, flush=True)
+        fatal = [n for n in gone if n not in FORMATION_NODES]
+        if fatal:
+            raise SitlError(f"process {fatal[0]} stopped answering (no Zenoh liveliness, the lockstep stalled "
+                            f"{STALL_S:g} s at t = {t:.2f} s)")
+
+
+def _lose(flight: _Flight, name: str, t: float, why: str, progress: bool) -> None:
+    """A formation node is gone: its vehicle holds position (the autopilot's fallback)."""
+    vehicle = name[-1]
+    flight.lost[name] = why
+    flight.statustexts.append((t, f"process {name} {why}: vehicle {vehicle} holds position "
+                                  "(no formation setpoints), the other flies on"))
+    if progress:
+        print(f"[sitl] t = {t:.2f} s: {name} {why}; vehicle {vehicle} holds position, the run goes on (degraded)",
+              file=sys.stderr, flush=True)

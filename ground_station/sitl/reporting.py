@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ground_station.reports.indicators import compute_indicators
+from ground_station.reports.indicators import compute_indicators, fallback_event_lines, fallback_indicators
 from ground_station.reports.timeseries import SLICES, TimeSeries
 
 
@@ -54,3 +54,27 @@ def sitl_indicators(s, controller: str, seed: int, ts: TimeSeries, mission_end: 
                 "mode": "sitl", "startup_s": startup_s, "sim_wall_s": sim_summary.get("wall_s"),
                 "sim_real_time_factor": sim_summary.get("real_time_factor")})
     return ind
+
+
+def sitl_fallbacks(setpoints: dict, l1: bool, lost: dict, t_end_s: float | None = None) -> tuple[dict, list]:
+    """(indicators, events) of the fallback chain from the Setpoints the formation nodes logged
+    ({(agent, time_usec): Setpoint}: their modes, ``fallback.py``), as ``slung run`` reports
+    them (``reports.indicators.fallback_indicators``), and the formation nodes that were lost
+    (``lost``: name -> why; their vehicles held position and their logs may be missing: listed
+    under "incomplete"). t_end_s: the series' end (the mission's), later stamps are left out."""
+    stamps = sorted({t for _, t in setpoints if t_end_s is None or t * 1e-6 <= t_end_s + 1e-9})
+    modes = ([], [])
+    t_s = []
+    for t in stamps:
+        t_s.append(t * 1e-6)
+        for i in (1, 2):
+            m = setpoints.get((i, t))
+            modes[i - 1].append(m.mode if m is not None else (modes[i - 1][-1] if modes[i - 1] else 0))
+    ind = fallback_indicators(t_s, modes, l1)
+    events = fallback_event_lines(t_s, modes, l1)
+    if lost:
+        ind["fallbacks"]["processes_lost"] = dict(lost)
+        ind["degraded"] = True
+        ind["incomplete"] = sorted(f"logs/{n}.msgs (estimates and setpoints of {n}, in the time series as "
+                                   "empty columns)" for n in lost)
+    return ind, events

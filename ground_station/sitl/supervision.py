@@ -147,6 +147,15 @@ class Processes:
             self.wait_change(min(0.05, max(0.0, deadline - time.monotonic())))
         return c
 
+    def stopped(self) -> list[str]:
+        """Names of the children that run but are stopped (Linux /proc state T or t: SIGSTOP,
+        SIGTSTP, a tracer): they answer nothing while they keep their sockets."""
+        out = []
+        for n, p in self.procs.items():
+            if self.code(n) is None and process_state(p.pid) in ("T", "t"):
+                out.append(n)
+        return out
+
     def last_line(self, name: str) -> str:
         try:
             lines = (self.out / "logs" / f"{name}.log").read_text().strip().splitlines()
@@ -177,6 +186,14 @@ class Processes:
             log = self.logs.get(n)
             if log and not log.closed:
                 log.close()
+
+
+def process_state(pid: int) -> str:
+    """The state letter of ``pid`` in /proc/<pid>/stat (R, S, D, T, t, Z, ...; "" if unknown)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return ""
 
 
 def extra_args() -> dict[str, list[str]]:
@@ -245,14 +262,16 @@ END_GRACE_S = 10.0  # s an autopilot's "link lost" may precede the simulator's n
 CLEAN_STOP_GRACE_S = 1.0  # s a child's clean exit waits for the launcher's own signal
 
 
-def outcome(procs: Processes, started: bool) -> str | None:
+def outcome(procs: Processes, started: bool, tolerated=()) -> str | None:
     """None while every child runs; "done" when the simulator ended normally (exit 0); else
     raises SitlError naming the first child that ended, how, and its last log line.
 
+    ``tolerated``: children whose end is a flight event, not the run's (the formation nodes once
+    the run flies: their vehicles hold position without setpoints); the caller reports them.
     At a normal end the simulator closes the HIL links before it writes its outputs and exits,
     so the autopilots may end first with "link lost" (exit 4): that alone is no failure if the
     simulator then exits 0 within END_GRACE_S."""
-    dead = procs.dead()
+    dead = [(n, c) for n, c in procs.dead() if n not in tolerated]
     if not dead:
         return None
     first, code = dead[0]
@@ -268,6 +287,6 @@ def outcome(procs: Processes, started: bool) -> str | None:
         # a child that ended cleanly was stopped by a signal: a Ctrl-C to the process group
         # reaches the children first; give our own SIGINT a moment to arrive (KeyboardInterrupt)
         time.sleep(CLEAN_STOP_GRACE_S)
-    rest = [f"{n} {describe_exit(c)}" for n, c in procs.dead() if n != first]
+    rest = [f"{n} {describe_exit(c)}" for n, c in procs.dead() if n != first and n not in tolerated]
     then = f" (then: {', '.join(rest)})" if rest else ""
     raise SitlError(f"process {first} died ({describe_exit(code)}): {procs.last_line(first)}{then}")
