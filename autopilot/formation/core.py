@@ -19,7 +19,7 @@ from autopilot.formation import pointmass_model as pm
 from autopilot.formation.baseline import (FP_UBAR, N_FP, baseline_closed_loop, formation_force, formation_params,
                                  gains_from_params, px4_accel_setpoint)
 from autopilot.formation.l1_adaptive import build_channels, channel_errors, l1_step_packed, vehicle_forces
-from autopilot.protocols.messages import E_ACCEL, E_POS, E_QUAT, E_THRUST, E_VEL, Estimate
+from autopilot.protocols.messages import MODE_BASELINE, MODE_L1, E_ACCEL, E_POS, E_QUAT, E_THRUST, E_VEL, Estimate
 from autopilot.formation.linear_model import linearise_hover
 from autopilot.nominal import PARAMS
 from autopilot.formation.swing_estimator import N_PRM, N_ST, error_text, swing_step
@@ -333,10 +333,10 @@ class FormationNodeCore:
     def setpoint_mode(self, share_missing: bool = False) -> int:
         """Setpoint.mode of this step (``fallback.setpoint_mode``); node 2 with ``share_missing``
         flies the baseline alone (level 2) for that step."""
-        level = self.chain.level
-        if share_missing and self._l1_run and level < LEVEL_BASELINE:
-            level = LEVEL_BASELINE
-        return setpoint_mode(level, self._l1_run)
+        mode = setpoint_mode(self.chain.level, self._l1_run)
+        if share_missing and self._l1_run and mode & 3 == MODE_L1:
+            mode = (mode & ~3) | MODE_BASELINE  # the baseline alone, the swing feedback as the level says
+        return mode
 
     def _result(self) -> np.ndarray:
         return self._blk[B_RES:B_RES + 9]

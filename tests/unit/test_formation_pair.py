@@ -50,10 +50,12 @@ def test_pair_equals_two_steps(controller):
 def test_swing_domain_error_is_a_flight_event_not_a_crash():
     """Issue 12's first crash trigger: the vehicles 40 m apart (more than 1.98 L = 29.7 m, outside
     the frame of Eqs. (3)-(8)) made the swing estimator raise and the formation node die. Now the
-    step flies without the swing feedback (zeta = 0), counted and explained; the next sample in
-    the domain runs the estimator again. Bad inputs (NaN) still raise, naming the field."""
+    step flies without the swing feedback (zeta = 0, fallback level 1), counted and explained; back
+    in the domain the level holds for the hysteresis (fallback.RECOVER_STEPS). Bad inputs (NaN) no
+    longer raise: the node hovers (level 3; tests/unit/test_fallback.py)."""
     import math
     from autopilot.formation.core import FormationNodeCore
+    from autopilot.formation.fallback import LEVEL_HOVER, LEVEL_NO_SWING
     node = FormationNodeCore(1, "l1")
     ref = np.array([0.0, 0.0, -50.0])
     from autopilot.protocols.messages import Estimate
@@ -63,13 +65,13 @@ def test_swing_domain_error_is_a_flight_event_not_a_crash():
                         1177.0)
     far1, far2 = hover(1, ref + [0.0, 20.0, 0.0]), hover(2, ref - [0.0, 20.0, 0.0])
     a, l1_own, l1_other = node.step(0.0, far1, far2, ref, np.zeros(3))
-    assert node.swing_dropped == 1 and "1.98 L" in node.swing_error
+    assert node.swing_dropped == 1 and "1.98 L" in node.swing_error and node.level == LEVEL_NO_SWING
     assert np.all(np.isfinite(a)) and node.zeta == 0.0 and not node.swing_valid
     # the baseline still pulls Agent 1 back to its slot 15 m inward: a_y < 0 beyond the trim's
     assert a[1] < 173.36 / 70.0 - 1.0
     near1, near2 = hover(1, ref + [0.0, 5.0, 0.0]), hover(2, ref - [0.0, 5.0, 0.0])
     node.step(0.01, near1, near2, ref, np.zeros(3))
-    assert node.swing_dropped == 1  # back in the domain: estimated again
+    assert node.swing_dropped == 2 and node.level == LEVEL_NO_SWING  # the hysteresis: 1 of 100 good steps
     bad = hover(1, np.array([math.nan, 5.0, -50.0]))
-    with pytest.raises(ValueError, match="r1 is not finite"):
-        node.step(0.02, bad, near2, ref, np.zeros(3))
+    node.step(0.02, bad, near2, ref, np.zeros(3))
+    assert node.level == LEVEL_HOVER and "r1 is not finite" in node.swing_error
