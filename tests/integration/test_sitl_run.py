@@ -128,13 +128,14 @@ def test_l1_share_cut_agent2_falls_back_and_recovers(sitl, tmp_path):
     assert sep_err.max() < 0.5
 
 
-@pytest.mark.parametrize("victim,signame", [("autopilot2", "SIGKILL"), ("formation1", "SIGKILL"),
-                                            ("simulator", "SIGKILL"), ("simulator", "SIGTERM")])
+@pytest.mark.parametrize("victim,signame", [("autopilot2", "SIGKILL"), ("simulator", "SIGKILL"),
+                                            ("simulator", "SIGTERM")])
 def test_child_killed_mid_run_ends_the_command(sitl, tmp_path, victim, signame):
     """A child killed while the lockstep runs: ``slung sitl`` ends within 15 s with exit 2 and a
     message naming that child and the signal, not a child that only lost its link to it (a
     simulator stopped by SIGTERM ends cleanly itself: "stopped early ... stopped by SIGTERM");
-    no orphans, no bound ports."""
+    no orphans, no bound ports. (A killed formation node is a flight event instead: its vehicle
+    holds position and the run ends degraded, test_sitl_faults.py.)"""
     scen = _scenario(tmp_path, 60.0, f"kill{victim}")
     r = sitl(scen, f"kill_{victim}_{signame}")
     r.wait_for(r"lockstep running", STARTUP_S)
