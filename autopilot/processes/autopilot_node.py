@@ -17,9 +17,12 @@ Per HIL_SENSOR (step k, t_k = time_usec), the order of ``ground_station/inproces
  3. inner loops -> HIL_ACTUATOR_CONTROLS stamped t_k;
  4. on a formation step, while the simulator integrates: Estimate and Reference published
     (FORM_SP_DELAY 1), ground-station messages (mission, parameters, commands), telemetry.
-Without a setpoint for ``--setpoint-timeout`` s the vehicle holds its position on its own (a
-PD loop on the acceleration setpoint around its trim), says so in a STATUSTEXT and a log
-line, and takes the formation setpoints again as soon as they return.
+Without a setpoint for ``--setpoint-timeout`` s, or on a MODE_HOVER setpoint (the formation's
+fallback level 3), the vehicle holds its position on its own (a PD loop on the acceleration
+setpoint around its trim), says so in a STATUSTEXT and a log line, and takes the formation
+setpoints again as soon as they return; every change of the setpoints' mode (the formation's
+fallback chain, ``autopilot/formation/fallback.py``: swing feedback dropped, L1 off, hover, and
+each recovery) is a STATUSTEXT too (``SetpointFollower``).
 
 Ground-station link security (issue 12): ``--signing-key FILE`` (32-byte key as 64 hex
 characters, ``contract.signing``) turns MAVLink 2 signing on: the vehicle signs what it sends

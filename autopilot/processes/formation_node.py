@@ -6,8 +6,13 @@ Per formation step (stamp t_k = 10 ms multiples, lockstep):
           Setpoint and Agent 2's L1Share;
   node 2: waits for both Estimates, the Reference and the L1Share stamped t_k, publishes
           Agent 2's Setpoint.
-Missing data is handled as flight software must: node 2 flies the baseline alone (Setpoint
-mode BASELINE) for a step whose L1 share is missing, and takes the share again when it returns.
+A domain error of the formation cores is a flight event (``autopilot/formation/fallback.py``):
+the node falls back (without the swing feedback, the baseline alone, hover) with one log line
+per transition and says its level in Setpoint.mode (the autopilot tells the ground station);
+node 1 sends no L1 share from the baseline level on. Missing data is handled as flight
+software must: node 2 flies the baseline alone (Setpoint mode BASELINE) for a step whose L1
+share is missing, and takes the share again when it returns; after a whole ``--share-timeout``
+without anything from node 1 (node 1 dead or stopped) it stops waiting for it each step.
 The share is missing when node 1's Setpoint of the same stamp arrives without it (node 1
 publishes the share before its setpoint on one Zenoh session, and node 2 takes both through one
 subscriber, so they arrive in that order: the decision needs no wall-clock wait and is

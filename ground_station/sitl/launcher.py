@@ -7,8 +7,12 @@ schedules the scenario's faults (MAV_CMD_INJECT_FAILURE with the activation time
 arms both and starts the mission. It follows the mission's Reference on Zenoh while the
 simulator writes the truth and the formation nodes log the estimates and setpoints of every
 step (``logs/formation<a>.msgs``); at the end it stops every process and writes the same
-outputs as ``slung run``. If a process dies, the others are stopped
-and the command fails naming it; Ctrl-C stops everything. ``--serve`` starts the processes
+outputs as ``slung run``. A formation node that dies or stops answering is a flight event: its
+vehicle holds position, the others fly on, and the run ends 0 as degraded (indicators.json
+"degraded", "fallbacks", "incomplete"; events.txt). If another process dies or stops answering
+(per-child liveness: its process state, its Zenoh liveliness), the others are stopped and the
+command fails naming it; Ctrl-C stops everything. Every STATUSTEXT the vehicles send goes to
+events.txt. ``--serve`` starts the processes
 holding the formation at the scenario's start and waits for any ground station (SIGINT ends it
 and writes the outputs of what was flown).
 
