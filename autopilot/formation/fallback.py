@@ -3,17 +3,20 @@
 Each formation step a node learns what it could compute (``needed``, the lowest level whose
 computation succeeded this step) and flies the level its chain holds:
 
-| level | name       | what the vehicle flies                                  | Setpoint.mode          |
-|-------|------------|---------------------------------------------------------|------------------------|
-| 0     | nominal    | baseline + L1 with the swing feedback (Eqs. 27, 28, 33-42) | MODE_L1 / MODE_BASELINE |
-| 1     | no_swing   | the same with zeta = zeta_dot = 0 (the swing estimate left its domain or its inputs were unusable) | mode + NO_SWING |
-| 2     | baseline   | the baseline alone, L1 off (an L1 output was not finite; its state is reset) | MODE_BASELINE (+ NO_SWING) |
-| 3     | hover      | no formation setpoint: the autopilot holds its position (``HoverHold``) | MODE_HOVER |
+| level | name     | what the vehicle flies                                | Setpoint.mode        |
+|-------|----------|-------------------------------------------------------|----------------------|
+| 0     | nominal  | baseline + L1 with the swing feedback (Eqs. 27-42)    | MODE_L1 / _BASELINE  |
+| 1     | no_swing | the same with zeta = zeta_dot = 0 (the swing estimate | mode + NO_SWING      |
+|       |          | left its domain, or its inputs were unusable)         |                      |
+| 2     | baseline | the baseline alone, L1 off and reset (an L1 output    | MODE_BASELINE        |
+|       |          | was not finite), no swing feedback                    | + NO_SWING           |
+| 3     | hover    | no formation setpoint: the autopilot holds position   | MODE_HOVER           |
+|       |          | (:class:`HoverHold`; a formation output not finite)   |                      |
 
 Degrading is immediate (the step that fails already flies the lower level). Recovering is
-not: as PX4's EKF2 takes GNSS back only after its checks passed for a continuous period
-(``_min_gps_health_time_us``, 10 s there: "continuous period without fail of x seconds
-required to return a healthy status"), a level is left only after ``RECOVER_S`` of consecutive
+not: as PX4's EKF2 declares GNSS healthy again only once its checks have passed without a
+break for a set time (``_min_gps_health_time_us``, 10 s there), a level is left only after
+``RECOVER_S`` (1 s here, shorter for a formation flying at 100 Hz) of consecutive
 steps that would all have allowed a better level, and then for the worst level any of them
 needed. L1 restarts from rest (``L1Channel.reset``: the predictor takes the first state
 again, Eq. 35); the swing estimator keeps running during the fallback, so its estimate is
