@@ -28,19 +28,27 @@ import numpy as np
 from contract.hil import payload_mass_kg
 from contract.timing import DECIMATION  # plant steps per formation step: 500 Hz / 100 Hz
 from autopilot.formation import pointmass_model as pm
-from autopilot.formation.core import FormationNodeCore, step_pair
-from autopilot.protocols.messages import E_HOVER, E_INNOV, E_POS, E_QUAT, E_RATIO, E_VEL
+from autopilot.formation.core import FormationCore, FormationNodeCore, step_pair
+from autopilot.formation.fallback import SetpointFollower
+from autopilot.protocols.messages import Estimate, E_HOVER, E_INNOV, E_POS, E_QUAT, E_RATIO, E_VEL
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
 from autopilot.mission.executor import MissionExecutor, mission_options
 from autopilot.control.vehicle import VehicleAutopilot, vehicle_options
-from ground_station.reports.indicators import compute_indicators
+from ground_station.reports.indicators import compute_indicators, fallback_event_lines, fallback_indicators
 from ground_station.missions.mission_build import build_items, default_home
 from ground_station.scenario import Scenario
 from ground_station.reports.timeseries import C_HTE, TimeSeries, write_closed_loop_row
 from ground_station.inprocess.lockstep import Lockstep
 from simulator.plant.world_config import WorldConfig, build_world
 
+
+
+@dataclass(frozen=True)
+class _Setpoint:
+    """What ``SetpointFollower.fly`` reads of a formation Setpoint: its mode and acceleration."""
+    mode: int
+    accel: np.ndarray
 
 
 @dataclass
@@ -74,7 +82,7 @@ def run_params(s: Scenario, params: dict | None = None) -> dict:
 
 def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf", swing: str = "estimator",
         progress: bool = False, unmatched: str = "dynamic", setpoint_delay: int | None = None,
-        params: dict | None = None) -> RunResult:
+        params: dict | None = None, forge: tuple | None = None) -> RunResult:
     """Fly scenario ``s`` with ``controller`` ("baseline" | "l1"); returns indicators and the log.
 
     ``params``: parameter values by name (``--param``), over the scenario file's own; each acts
@@ -82,7 +90,9 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     the autopilots, formation gains and FORM_MASS_FF in the formation nodes, MIS_* in the mission).
     ``setpoint_delay``: formation periods between the estimates a setpoint is computed from and
     its use (FORM_SP_DELAY, default 1, as the autopilot process applies them); it overrides
-    the parameter."""
+    the parameter. ``forge``: (t [s], agent, offset (3,) [m]): the formation step stamped t uses
+    that agent's estimate moved by offset, one forged sample (the formation nodes'
+    ``--forge-estimate``; the mission keeps the true one, as in the SITL)."""
     if nav not in ("ekf", "oracle"):
         raise ValueError(f"nav {nav!r}: allowed 'ekf' or 'oracle'")
     if swing not in ("estimator", "oracle"):
@@ -131,7 +141,12 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     lockstep = Lockstep(world, aps, omega_max_nom, truth.omega_max, round(truth.dt * 1e6))
     step_usec = lockstep.step_usec  # HIL time_usec per plant step (2000)
     pending = None  # the setpoints computed at the last formation step (setpoint_delay 1)
-    swing_dropped_now = False  # the swing feedback is dropped (a domain error of the estimator)
+    # the fallback chain (autopilot/formation/fallback.py): each node's Setpoint.mode per step,
+    # and each autopilot's position hold on a MODE_HOVER setpoint (autopilot_node.py's)
+    modes: tuple[list, list] = ([], [])
+    mode_t: list = []
+    hold_core = FormationCore("baseline", {k: values[k] for k in ("FORM_GAMMA_X", "FORM_GAMMA_Y")})  # the autopilot's
+    followers = [SetpointFollower(hold_core.trim_setpoint(i + 1, ref0)) for i in range(2)]
     for k in range(n_steps + 1):
         t = lockstep.sense(k)  # the plant at t_k, its sensors through the HIL encoding to the estimators
         if k % DECIMATION == 0:
@@ -169,21 +184,25 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             # --- formation nodes: node 1 (baseline + L1 for both), then node 2 with its share
             # (a zero ref_jump is no jump), in one kernel call: the numbers of node1.step,
             # node2.step(share=...) in the formation node processes ---
+            if forge is not None and t_us == round(forge[0] * 1e6):  # one forged sample (--forge-estimate)
+                e = e1 if forge[1] == 1 else e2
+                values = e.values.copy()  # a new sample: the mission's (agent2_prev) stays the true one
+                values[E_POS:E_POS + 3] += np.asarray(forge[2], float)
+                e = Estimate.from_values(e.agent, e.time_usec, values, e.seq)
+                e1, e2 = (e, e2) if forge[1] == 1 else (e1, e)
             oracle = None
             if swing == "oracle":
                 r_l, v_l = plant.payload_position(), plant.payload_velocity()
                 r1t, r2t = plant.position(0), plant.position(1)
                 oracle = (pm.swing_angle(r1t, r2t, r_l),
                           pm.swing_rate(r1t, r2t, r_l, plant.velocity(0), plant.velocity(1), v_l))
-            dropped_before = node1.swing_dropped
             res = step_pair(node1, node2, t, e1, e2, r_ref, v_ref, ref_jump, oracle)  # a_1, l1_1, l1_2, a_2
-            if node1.swing_dropped > dropped_before:  # the swing estimate left its domain
-                if not swing_dropped_now:
-                    events.append((t, f"swing estimate dropped: {node1.swing_error}"))
-                swing_dropped_now = True
-            elif swing_dropped_now:
-                swing_dropped_now = False
-                events.append((t, "swing estimate back"))
+            mode = (node1.setpoint_mode(), node2.setpoint_mode(share_missing=node1.level >= 2))
+            for node in nodes:  # a fallback or a recovery (the node process logs it; the events come
+                node.transitions.clear()  # from the setpoint modes below, as the SITL's launcher has them)
+            mode_t.append(t)
+            modes[0].append(mode[0])
+            modes[1].append(mode[1])
             # --- the log row: truth and estimates at t_k, the setpoints, L1 forces and swing used ---
             zeta_used = (node1.zeta, node1.zeta_dot) if oracle is None else oracle
             row = series.next_row()
@@ -196,14 +215,12 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             for (c_ht, c_ratio, c_innov), e in zip(C_HTE, (e1, e2)):  # what the Estimates carry in the SITL
                 x = e.values
                 log_row[c_ht], log_row[c_ratio], log_row[c_innov] = x[E_HOVER], x[E_RATIO], x[E_INNOV]
-            if setpoint_delay == 0:
-                ap1.set_accel_setpoint(res[0])
-                ap2.set_accel_setpoint(res[3])
-            else:  # this step flies the previous step's setpoints (the trim at step 0)
-                if pending is not None:
-                    ap1.set_accel_setpoint(pending[0])
-                    ap2.set_accel_setpoint(pending[1])
-                pending = (res[0], res[3])
+            now = (_Setpoint(mode[0], res[0]), _Setpoint(mode[1], res[3]))
+            fly = now if setpoint_delay == 0 else pending  # else the previous step's (the trim at step 0)
+            if fly is not None:  # what each autopilot process flies from it (a MODE_HOVER setpoint: its hold)
+                for ap, follower, sp, e in zip(aps, followers, fly, (e1, e2)):
+                    ap.set_accel_setpoint(follower.fly(t, sp, e.position, e.velocity)[0])
+            pending = now
             if progress and t - last_print >= 10.0:
                 last_print = t
                 print(f"  t = {t:6.1f} s / {s.duration_s:.0f} s", file=sys.stderr, flush=True)
@@ -223,4 +240,6 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     ind.update({"scenario": s.name, "controller": controller, "seed": seed, "nav": nav, "swing": swing,
                 "waypoints_timed_out": len(mission.timed_out), "mission_finished": bool(mission.finished),
                 "swing_dropped_steps": node1.swing_dropped})
+    ind.update(fallback_indicators(mode_t, modes, controller == "l1"))
+    events = sorted(events + fallback_event_lines(mode_t, modes, controller == "l1"), key=lambda e: e[0])
     return RunResult(ind, series, events, time.perf_counter() - wall0)
