@@ -65,3 +65,27 @@ def parse_assignments(pairs, where: str = "--param") -> dict[str, float]:
             raise ValueError(f"{where} {p!r}: expected NAME=VALUE with a number (e.g. MPC_USE_HTE=0)")
         out[name] = v
     return out
+
+
+# ---- mission and command capability limits (issues 12 and 13; read at every mission upload,
+# mission start and mode change: they act when set in flight). PX4's names where PX4 has the
+# parameter (its geofence GF_*, its takeoff and return MIS_TAKEOFF_ALT / RTL_*); the ranges keep
+# the slung payload (CABLE_LEN 15 m below the vehicles) above the ground this plant does not model.
+MISSION_LIMITS = table(
+    ParamSpec("GF_MAX_HOR_DIST", 1000.0, "m", 10.0, 100000.0,
+              "geofence: largest horizontal distance from home of any mission position or mode target; "
+              "items beyond are refused at upload (PX4 GF_MAX_HOR_DIST; PX4's 0 = off is not offered)"),
+    ParamSpec("GF_MAX_VER_DIST", 300.0, "m", 20.0, 10000.0,
+              "geofence: largest height above home of any mission position or mode target (PX4 GF_MAX_VER_DIST)"),
+    ParamSpec("MIS_TAKEOFF_ALT", 20.0, "m", 17.0, 1000.0,
+              "height above home of the AUTO.TAKEOFF mode's climb (PX4 MIS_TAKEOFF_ALT; the formation is "
+              "already airborne, so takeoff is a vertical move of the reference)"),
+    ParamSpec("RTL_RETURN_ALT", 60.0, "m", 17.0, 1000.0,
+              "RTL: climb to at least this height above home before flying home (PX4 RTL_RETURN_ALT, default 60 m)"),
+    ParamSpec("RTL_DESCEND_ALT", 20.0, "m", 17.0, 1000.0,
+              "RTL and LAND: descend to this height above home and hover there for good (PX4 RTL_DESCEND_ALT with "
+              "RTL_LAND_DELAY = -1: no touchdown, there is no ground model); >= CABLE_LEN + 2 m keeps the load clear"),
+    ParamSpec("MIS_THR_MAX", 0.7, "-", 0.1, 1.0,
+              "largest fraction of a vehicle's full thrust (8 k_T Omega_max^2) the formation's hover with a "
+              "mission's payload mass may take; the rest is the control margin; heavier USER_1 items are refused"),
+)

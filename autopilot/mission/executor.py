@@ -1,22 +1,34 @@
-"""The mission executor core and the checks of the items it flies.
+"""The mission executor core: a mission's items -> the formation reference r_r(t), v_r(t).
 
 A mission is a list of the contract's :class:`contract.mission_item.MissionItem`, exactly as
-MAVLink carries them (lat/lon degE7, altitude float32 m relative to home, params float32).
-Supported commands (sitl.md, "Missions"):
+MAVLink carries them (lat/lon degE7, altitude float32 m, params float32); what may be in one is
+checked in ``autopilot/mission/checks.py`` (the table of commands and frames). How each is flown
+by the formation's reference point (PX4's meaning where the formation can do it):
 
-* ``MAV_CMD_NAV_WAYPOINT`` (16), frame ``MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)``: param1 = hold
-  time [s] Agent 1 must stay within the acceptance radius of its slot, param2 = acceptance
-  radius [m] (0: the default radius, as PX4's NAV_ACC_RAD), param4 = yaw [deg] (NaN: keep;
-  checked, not used: the formation reference has no heading).
-* ``MAV_CMD_DO_CHANGE_SPEED`` (178): param2 = average speed [m/s] of the following legs; the
-  reference then moves along a C1 smoothstep 3 s^2 - 2 s^3 of duration distance / speed
-  (SPEC-NOTES §2). Speed <= 0 (or no such item): the reference steps (SPEC-NOTES §5).
-* ``MAV_CMD_USER_1`` (31010): payload-mass event, param1 = new payload mass [kg] (``contract.hil`` MASS_MIN_KG..MASS_MAX_KG),
-  executed when the waypoint before it was reached (skipped if that waypoint timed out: the
-  load is only taken or dropped where the vehicle got to).
+* ``NAV_WAYPOINT`` (16): fly to the point; reached when the acceptance test (MIS_ACC_MODE)
+  holds for param1 s within param2 m (0: MIS_ACC_RAD; sitl.md, SPEC-NOTES §5).
+* ``NAV_LOITER_TIME`` (19): a waypoint at the point with hold param1 s and the default radius
+  (a multicopter loiters on the spot: PX4 ignores the loiter radius for it).
+* ``NAV_TAKEOFF`` (22): the formation is airborne from the start (the plant has no ground), so
+  this is PX4's in-air takeoff: a waypoint at the item's point, or straight up / down to z at
+  the current horizontal position when x = y = 0.
+* ``NAV_LAND`` (21): no touchdown (there is no ground model): the reference moves to the item's
+  point (x = y = 0: where it is) at RTL_DESCEND_ALT above home and the formation hovers there
+  for good (PX4 RTL_LAND_DELAY = -1); MISSION_ITEM_REACHED when it is there, and the mission
+  ends. The upload's STATUSTEXT says so.
+* ``NAV_RETURN_TO_LAUNCH`` (20): PX4's RTL: climb to RTL_RETURN_ALT if lower, fly home at that
+  height, descend to RTL_DESCEND_ALT and hover there (RTL_LAND_DELAY = -1). Three phases, each
+  accepted like a waypoint with hold 0; MISSION_ITEM_REACHED after the last.
+* ``NAV_DELAY`` (93): the reference holds where it is for param1 s.
+* ``DO_CHANGE_SPEED`` (178): param2 = average speed [m/s] of the following legs; the reference
+  moves along a C1 smoothstep 3 s^2 - 2 s^3 of duration distance / speed (SPEC-NOTES §2).
+  0 (or no such item): the reference steps (SPEC-NOTES §5); -1 no change; -2 the default (step).
+* ``USER_1`` (31010): payload-mass event, param1 = new payload mass [kg], executed when the
+  move before it was reached (skipped if it timed out: the load is only taken or dropped where
+  the vehicle got to).
+* The WPL home row sent as item 0 (``checks.is_home_row``) is stored, not flown.
 
-:class:`MissionExecutor` turns the items into the formation reference r_r(t), v_r(t) (NED, m,
-m/s) and mission events. Pure: the caller passes the simulation time and Agent 1's position.
+:class:`MissionExecutor` is pure: the caller passes the simulation time and Agent 1's position.
 It replaces ``reference.py``'s ``smoothstep_trajectory`` / ``WaypointMission`` for missions and
 reproduces them (tests/unit/test_mission.py), up to the degE7 quantisation of the waypoints.
 """
@@ -28,111 +40,40 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.estimation.nav_geodesy import project_ned, reproject_ned
-from contract.hil import CMD_PAYLOAD_MASS, MASS_MAX_KG, MASS_MIN_KG  # MAV_CMD_USER_1, param1 = payload mass [kg]
+from autopilot.estimation.nav_geodesy import reproject_ned
+from autopilot.mission.checks import (  # noqa: F401 (re-exported: the checks' old home)
+    ALT_MAX_M, ALT_MIN_M, CMD_CHANGE_SPEED, CMD_DELAY, CMD_LAND, CMD_LOITER_TIME, CMD_RTL, CMD_TAKEOFF, CMD_WAYPOINT,
+    DO_FRAMES, FRAME_MISSION, HOLD_MAX_S, LAT_LIMIT_E7, LON_LIMIT_E7, NAV_COMMANDS, RADIUS_MAX_M, SPEED_DEFAULT,
+    SPEED_MAX_M_S, SPEED_NO_CHANGE, SUPPORTED_COMMANDS, WAYPOINT_FRAMES, MissionItemError, has_position, is_home_row,
+    item_ned, validate_item, validate_mission)
+from contract.hil import CMD_PAYLOAD_MASS  # MAV_CMD_USER_1, param1 = payload mass [kg]
 from contract.mission_item import MissionItem, f32
 
-CMD_WAYPOINT = mavlink.MAV_CMD_NAV_WAYPOINT  # 16
-CMD_CHANGE_SPEED = mavlink.MAV_CMD_DO_CHANGE_SPEED  # 178
-SUPPORTED_COMMANDS = (CMD_WAYPOINT, CMD_CHANGE_SPEED, CMD_PAYLOAD_MASS)
-
-FRAME_MISSION = mavlink.MAV_FRAME_MISSION  # 2: DO commands (QGroundControl's choice)
-WAYPOINT_FRAMES = (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)  # 3, 6
-DO_FRAMES = (mavlink.MAV_FRAME_GLOBAL, FRAME_MISSION, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-             mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)  # coordinates ignored
-
-# Ranges of the fields (MAVLink units). Each names its reason.
-LAT_LIMIT_E7 = 900_000_000  # |lat| <= 90 deg
-LON_LIMIT_E7 = 1_800_000_000  # |lon| <= 180 deg
-ALT_MIN_M, ALT_MAX_M = 0.0, 1000.0  # relative to home: not below the (flat) home ground; 1 km bounds the ISA/geodesy use
-HOLD_MAX_S = 3600.0  # s, one hour
-RADIUS_MAX_M = 100_000.0  # m; tc1 uses 1000 m to make the hold purely timed (sitl.md)
-SPEED_MAX_M_S = 30.0  # m/s, far above what a 170 kg slung formation flies
 TIME_EPS_S = 1e-9  # s, tolerance of time comparisons (sums of 0.01 s samples), as reference.py
 _ZERO3 = np.zeros(3)  # read only
 ACCEPTANCE_MODES = ("slot", "horizontal", "centre", "centre-horizontal")  # MIS_ACC_MODE 0..3 (SPEC-NOTES §5)
 TIMEOUT_PAYLOAD = ("skip", "apply")  # MIS_TOUT_PAYLD 0, 1
+RTL_RETURN_ALT_M, RTL_DESCEND_ALT_M = 60.0, 20.0  # m above home: the defaults of RTL_RETURN_ALT, RTL_DESCEND_ALT
 
 
 def mission_options(values: dict) -> dict:
     """MissionExecutor keyword options from served parameter values (MIS_ACC_RAD, MIS_ACC_MODE,
-    MIS_TOUT_PAYLD; missing names take their defaults)."""
+    MIS_TOUT_PAYLD, RTL_RETURN_ALT, RTL_DESCEND_ALT; missing names take their defaults)."""
     return {"default_radius_m": float(values.get("MIS_ACC_RAD", 0.5)),
             "acceptance": ACCEPTANCE_MODES[int(values.get("MIS_ACC_MODE", 0))],
-            "timeout_payload": TIMEOUT_PAYLOAD[int(values.get("MIS_TOUT_PAYLD", 0))]}
+            "timeout_payload": TIMEOUT_PAYLOAD[int(values.get("MIS_TOUT_PAYLD", 0))],
+            "rtl_return_alt_m": float(values.get("RTL_RETURN_ALT", RTL_RETURN_ALT_M)),
+            "rtl_descend_alt_m": float(values.get("RTL_DESCEND_ALT", RTL_DESCEND_ALT_M))}
 
 
-class MissionItemError(ValueError):
-    """A mission item that cannot be flown; ``result`` is the MAV_MISSION_RESULT to answer with."""
-
-    def __init__(self, result: int, message: str):
-        super().__init__(message)
-        self.result = result
-
-
-def _finite(v: float) -> bool:
-    return isinstance(v, (int, float)) and math.isfinite(v)
-
-
-def validate_item(item: MissionItem) -> None:
-    """Raise :class:`MissionItemError` (with the MAV_MISSION_RESULT) if ``item`` cannot be flown.
-
-    The message names the field and the allowed range.
-    """
-    s = f"mission item {item.seq}"
-    if item.command not in SUPPORTED_COMMANDS:
-        raise MissionItemError(mavlink.MAV_MISSION_UNSUPPORTED,
-                               f"{s}: command {item.command} is not supported (allowed: 16 NAV_WAYPOINT, "
-                               f"178 DO_CHANGE_SPEED, 31010 USER_1 payload mass)")
-    if item.autocontinue != 1:
-        raise MissionItemError(mavlink.MAV_MISSION_UNSUPPORTED,
-                               f"{s}: autocontinue {item.autocontinue} is not supported (allowed: 1)")
-    if item.command == CMD_WAYPOINT:
-        if item.frame not in WAYPOINT_FRAMES:
-            raise MissionItemError(mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
-                                   f"{s}: frame {item.frame} is not supported for a waypoint "
-                                   f"(allowed: 3 GLOBAL_RELATIVE_ALT, 6 GLOBAL_RELATIVE_ALT_INT)")
-        if not (_finite(item.param1) and 0.0 <= item.param1 <= HOLD_MAX_S):
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM1,
-                                   f"{s}: param1 hold time {item.param1} s outside [0, {HOLD_MAX_S}] s")
-        if not (_finite(item.param2) and 0.0 <= item.param2 <= RADIUS_MAX_M):
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM2,
-                                   f"{s}: param2 acceptance radius {item.param2} m outside [0, {RADIUS_MAX_M}] m "
-                                   f"(0: default radius)")
-        if not (math.isnan(item.param4) or (_finite(item.param4) and -360.0 <= item.param4 <= 360.0)):
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM4,
-                                   f"{s}: param4 yaw {item.param4} deg outside [-360, 360] deg (NaN: keep)")
-        if not -LAT_LIMIT_E7 <= item.x <= LAT_LIMIT_E7:
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM5_X,
-                                   f"{s}: x latitude {item.x} degE7 outside [-90, 90] deg")
-        if not -LON_LIMIT_E7 <= item.y <= LON_LIMIT_E7:
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM6_Y,
-                                   f"{s}: y longitude {item.y} degE7 outside [-180, 180] deg")
-        if not (_finite(item.z) and ALT_MIN_M <= item.z <= ALT_MAX_M):
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM7,
-                                   f"{s}: z altitude {item.z} m outside [{ALT_MIN_M}, {ALT_MAX_M}] m above home")
-        return
-    if item.frame not in DO_FRAMES:
-        raise MissionItemError(mavlink.MAV_MISSION_UNSUPPORTED_FRAME,
-                               f"{s}: frame {item.frame} is not supported (allowed: 0, 2, 3, 5, 6)")
-    if item.command == CMD_CHANGE_SPEED:
-        if not (_finite(item.param2) and item.param2 <= SPEED_MAX_M_S):
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM2,
-                                   f"{s}: param2 speed {item.param2} m/s must be finite and <= {SPEED_MAX_M_S} m/s "
-                                   f"(<= 0: step reference)")
-    elif item.command == CMD_PAYLOAD_MASS:
-        if not (_finite(item.param1) and MASS_MIN_KG <= item.param1 <= MASS_MAX_KG):
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM1,
-                                   f"{s}: param1 payload mass {item.param1} kg outside [{MASS_MIN_KG}, {MASS_MAX_KG}] kg")
-
-
-def validate_mission(items) -> None:
-    """Validate every item and the sequence numbers (item k must have seq k)."""
-    for k, item in enumerate(items):
-        if item.seq != k:
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_SEQUENCE,
-                                   f"mission item at position {k} has seq {item.seq} (expected {k})")
-        validate_item(item)
+def _new_speed(current: float, param2: float) -> float:
+    """The reference speed [m/s] after a DO_CHANGE_SPEED with ``param2`` (-1: no change, -2: the
+    default, which is 0 = step, SPEC-NOTES §5)."""
+    if param2 == SPEED_NO_CHANGE:
+        return current
+    if param2 == SPEED_DEFAULT:
+        return 0.0
+    return float(param2)
 
 
 # --- builders (the ground station and the in-process runner): local NED -> MAVLink numbers ---
@@ -183,10 +124,9 @@ def item_local_ned(item: MissionItem, home) -> np.ndarray:
     """(3,) [m] the local NED point of a waypoint item about ``home`` (lat, lon [rad], alt [m]).
 
     North/East by PX4's projection of lat/lon (degE7 * 1e-7 deg, as PX4's mission parser);
-    Down = -z exactly (relative altitude frames).
+    Down = -z exactly in the relative altitude frames, home altitude - z in the absolute ones.
     """
-    n, e, _ = project_ned(math.radians(item.x * 1e-7), math.radians(item.y * 1e-7), home[2], *home)
-    return np.array([n, e, -float(item.z)])
+    return np.array(item_ned(item, home))
 
 
 @dataclass(frozen=True)
@@ -234,7 +174,8 @@ class MissionExecutor:
     """
 
     def __init__(self, items, home, slot_offset, start_reference, wp_timeout_s: float = 60.0, *,
-                 default_radius_m: float = 0.5, acceptance: str = "slot", timeout_payload: str = "skip"):
+                 default_radius_m: float = 0.5, acceptance: str = "slot", timeout_payload: str = "skip",
+                 rtl_return_alt_m: float = RTL_RETURN_ALT_M, rtl_descend_alt_m: float = RTL_DESCEND_ALT_M):
         items = list(items)
         validate_mission(items)
         self.items = items
@@ -248,7 +189,11 @@ class MissionExecutor:
             raise ValueError(f"mission timeout_payload {timeout_payload!r}: allowed {TIMEOUT_PAYLOAD} (MIS_TOUT_PAYLD 0, 1)")
         self.acceptance = acceptance  # SPEC-NOTES §5 readings
         self.timeout_payload = timeout_payload
-        self._targets = [item_local_ned(it, self.home) if it.command == CMD_WAYPOINT else None for it in items]
+        self.rtl_return_alt_m = float(rtl_return_alt_m)  # m above home (RTL_RETURN_ALT)
+        self.rtl_descend_alt_m = float(rtl_descend_alt_m)  # m above home (RTL_DESCEND_ALT): RTL's and LAND's hover
+        self._skip = [is_home_row(it, self.home) for it in items]  # the WPL home row: stored, not flown
+        self._targets = [item_local_ned(it, self.home) if it.command in (CMD_WAYPOINT, CMD_LOITER_TIME, CMD_TAKEOFF,
+                                                                         CMD_LAND) else None for it in items]
         self._hold = np.asarray(start_reference, float).reshape(3).copy()  # reference when no waypoint is current
         self._speed = 0.0
         self._wp = None  # the current waypoint's state (dict)
@@ -291,31 +236,64 @@ class MissionExecutor:
                     np.array([d0 * q / T, d1 * q / T, d2 * q / T]))
         return w["target"].copy(), np.zeros(3)
 
+    def _phases(self, k: int, a: np.ndarray) -> list:
+        """The targets item k flies to in turn, from the reference ``a`` (3,) [m]: [(target (3,)
+        [m NED], hold [s], radius [m], extra timeout [s])] (the class docstring)."""
+        it = self.items[k]
+        c = it.command
+        default = self.default_radius_m
+        if c == CMD_WAYPOINT:
+            return [(self._targets[k], float(it.param1), float(it.param2) if it.param2 > 0.0 else default, 0.0)]
+        if c == CMD_LOITER_TIME:  # the hold may be longer than the timeout: the timeout counts to get there
+            return [(self._targets[k], float(it.param1), default, float(it.param1))]
+        if c == CMD_TAKEOFF:
+            t = self._targets[k] if has_position(it) else np.array([a[0], a[1], self._targets[k][2]])
+            return [(t, 0.0, default, 0.0)]
+        if c == CMD_LAND:
+            t = self._targets[k] if has_position(it) else a
+            return [(np.array([t[0], t[1], -self.rtl_descend_alt_m]), 0.0, default, 0.0)]
+        if c == CMD_RTL:  # PX4 RTL: climb if lower than RTL_RETURN_ALT, fly home, descend (and hover)
+            h = max(-float(a[2]), self.rtl_return_alt_m)
+            out = [(np.array([a[0], a[1], -h]), 0.0, default, 0.0)] if -float(a[2]) < self.rtl_return_alt_m else []
+            return out + [(np.array([0.0, 0.0, -h]), 0.0, default, 0.0),
+                          (np.array([0.0, 0.0, -self.rtl_descend_alt_m]), 0.0, default, 0.0)]
+        # CMD_DELAY: hold where the reference is; always "inside"
+        return [(np.array(a, float), float(it.param1), math.inf, float(it.param1))]
+
+    def _begin_phase(self, k: int, phase: tuple, rest: list, t_exact: float, t_sample: float) -> bool:
+        """Make ``phase`` of item k current; returns True if the reference steps there."""
+        target, hold, radius, extra = phase
+        smooth = self._speed > 0.0
+        t_act = t_exact if smooth else t_sample
+        a = self._reference_at(t_act)[0]  # the leg starts where the reference is
+        T = float(np.linalg.norm(target - a)) / self._speed if smooth else 0.0
+        self._wp = {"seq": k, "target": target, "a": a, "smooth": smooth, "t_act": t_act,
+                    "t_arr": t_act + T, "hold": hold, "radius": radius, "inside_since": None,
+                    "a_f": tuple(a.tolist()), "d_f": tuple((target - a).tolist()), "rest": rest,
+                    "timeout": self.wp_timeout_s + extra}
+        self._wp["T"] = self._wp["t_arr"] - t_act  # as _reference_at used it
+        return not smooth
+
     def _advance(self, seq: int, t_exact: float, t_sample: float, events: list) -> bool:
-        """Run items from ``seq`` until a waypoint becomes current; returns True if that was a step."""
+        """Run items from ``seq`` until a move becomes current; returns True if that was a step."""
         for k in range(seq, len(self.items)):
             it = self.items[k]
+            if self._skip[k]:
+                continue  # the WPL home row
             if it.command == CMD_CHANGE_SPEED:
-                self._speed = float(it.param2)
+                self._speed = _new_speed(self._speed, it.param2)
                 events.append(MissionEvent("speed", k, self._speed))
             elif it.command == CMD_PAYLOAD_MASS:
                 events.append(MissionEvent("payload_skipped" if self._skip_payload else "payload_mass", k, float(it.param1)))
             else:
-                target = self._targets[k]
-                smooth = self._speed > 0.0
-                t_act = t_exact if smooth else t_sample
-                a = self._reference_at(t_act)[0]  # the leg starts where the reference is
-                T = float(np.linalg.norm(target - a)) / self._speed if smooth else 0.0
-                radius = float(it.param2) if it.param2 > 0.0 else self.default_radius_m
-                self._wp = {"seq": k, "target": target, "a": a, "smooth": smooth, "t_act": t_act,
-                            "t_arr": t_act + T, "hold": float(it.param1), "radius": radius, "inside_since": None,
-                            "a_f": tuple(a.tolist()), "d_f": tuple((target - a).tolist())}
-                self._wp["T"] = self._wp["t_arr"] - t_act  # as _reference_at used it
+                start = self._reference_at(t_exact if self._speed > 0.0 else t_sample)[0]
+                first, *rest = self._phases(k, start)
+                stepped = self._begin_phase(k, first, rest, t_exact, t_sample)
                 self._skip_payload = False
                 self.current_seq = k
                 events.append(MissionEvent("current", k))
-                return not smooth
-        # no waypoint left: the mission is finished; the reference holds where it is
+                return stepped
+        # no move left: the mission is finished; the reference holds where it is
         self._hold = self._reference_at(t_exact)[0]
         self._wp = None
         self.finished = True
@@ -349,9 +327,11 @@ class MissionExecutor:
             self.started, self.finished, self.finished_at_s = True, False, None
             self._skip_payload = False
             before = self.items[:seq]
-            speeds = [it.param2 for it in before if it.command == CMD_CHANGE_SPEED]
-            self._speed = float(speeds[-1]) if speeds else 0.0
-            self.waypoint_index = sum(1 for it in before if it.command == CMD_WAYPOINT)
+            self._speed = 0.0
+            for it in before:
+                if it.command == CMD_CHANGE_SPEED:
+                    self._speed = _new_speed(self._speed, it.param2)
+            self.waypoint_index = sum(1 for k, it in enumerate(before) if self._is_move(k))
             if self.items:
                 stepped = self._advance(seq, t0, t, events)
                 if self._wp is not None:  # tested in its first sample, as WaypointMission at t = 0
@@ -394,17 +374,33 @@ class MissionExecutor:
                 events.append(MissionEvent("reached", w["seq"]))
         else:
             w["inside_since"] = None
-        if t_done is None and t - w["t_arr"] >= self.wp_timeout_s - TIME_EPS_S:
-            t_done = w["t_arr"] + self.wp_timeout_s
+        if t_done is None and t - w["t_arr"] >= w["timeout"] - TIME_EPS_S:
+            t_done = w["t_arr"] + w["timeout"]
             self.timed_out.append(w["seq"])
-            events.append(MissionEvent("timeout", w["seq"], self.wp_timeout_s))
+            events.append(MissionEvent("timeout", w["seq"], w["timeout"]))
         if t_done is None:
             return False
+        if w["rest"]:  # the next phase of the same item (RTL): no event, the item is not done
+            if events[-1].kind == "reached":
+                events.pop()
+                self.reached.pop()
+            first, *rest = w["rest"]
+            return self._begin_phase(w["seq"], first, rest, min(t_done, t), t)
         self._skip_payload = events[-1].kind == "timeout" and self.timeout_payload == "skip"
         self.waypoint_index += 1
         # the next waypoint is not tested in this sample (it was made current by it)
         return self._advance(w["seq"] + 1, min(t_done, t), t, events)
 
     @property
+    def speed_m_s(self) -> float:
+        """The reference's speed for the next legs [m/s] (0: steps), as DO_CHANGE_SPEED set it."""
+        return self._speed
+
+    def _is_move(self, k: int) -> bool:
+        """Item k is a move or hold the mission waits for (a NAV command, not the home row)."""
+        return self.items[k].command in NAV_COMMANDS and not self._skip[k]
+
+    @property
     def waypoint_count(self) -> int:
-        return sum(1 for it in self.items if it.command == CMD_WAYPOINT)
+        """The moves and holds of the mission (NAV items but the WPL home row)."""
+        return sum(1 for k in range(len(self.items)) if self._is_move(k))

@@ -59,6 +59,8 @@ from autopilot.protocols.hil_decode import decode_hil_gps  # noqa: E402
 from autopilot.protocols.hil_wire import HilFrames, token_frame  # noqa: E402
 from autopilot.protocols.messages import Estimate, Reference, Setpoint  # noqa: E402
 from autopilot.mission.executor import MissionExecutor, mission_options  # noqa: E402
+from autopilot.mission.modes import mode_items  # noqa: E402
+from autopilot.mission.checks import MissionLimits  # noqa: E402
 from autopilot.protocols.mission_protocol import MissionProtocol, MissionSetCurrent  # noqa: E402
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
 from autopilot.protocols.param_server import ParamServer  # noqa: E402
@@ -215,7 +217,8 @@ class Node:
             raise SystemExit(str(e)) from None
         self.params = ParamServer(values=_parse_params(a.param))
         self.missions = MissionProtocol(retry_timeout_s=self.params.get("MIS_RETRY_TOUT"),
-                                        max_retries=int(self.params.get("MIS_RETRY_MAX")))
+                                        max_retries=int(self.params.get("MIS_RETRY_MAX")),
+                                        limits=lambda: MissionLimits.from_params(self.params.values, self.origin))
         self.missions.runs_mission = self.agent == 1  # Agent 2 follows Agent 1's mission
         self.commands = CommandHandler(self.params, self.missions, runs_mission=self.agent == 1)
         self.start_seq = 0  # the item AUTO.MISSION starts from (MISSION_SET_CURRENT before the start)
@@ -239,6 +242,12 @@ class Node:
         self.armed = False
         self.mission: MissionExecutor | None = None
         self.mode = "HOLD"
+        self.mode_run = False  # self.mission flies a mode (TAKEOFF, RTL, LAND), not the stored mission
+        self.resume_seq: int | None = None  # the stored mission's item a HOLD or a mode interrupted
+        self.rotors_stopped = False  # a forced disarm in flight: zero actuator outputs from then on
+        self.reached = (-1, 0)  # (last item reached, how many) of the stored mission: Reference, vehicle 2
+        self.leader_reference = None  # vehicle 2: Agent 1's Reference inbox (its mission progress)
+        self.leader_progress = (-1, 0)  # vehicle 2: (current item, reached count) last reported
         self.failures: list[InjectFailure] = []
         self.gps = None
         self.fallback = False
@@ -296,15 +305,16 @@ class Node:
             if isinstance(act, Arm):
                 self.armed = act.armed
                 self.log("armed" if act.armed else "disarmed")
+                if not act.armed and self.commands.in_flight:  # forced (the handler refuses the rest)
+                    self.rotors_stopped = True
+                    self.gcs.statustext(mavlink.MAV_SEVERITY_CRITICAL, "forced disarm in flight: rotors stopped")
+                    self.log(f"forced disarm in flight at t = {t_s:.2f} s: zero actuator outputs from now on")
             elif isinstance(act, StartMission):
                 self._start_mission(act.first_seq, t_s)
             elif isinstance(act, SetMode):
-                if act.mode == "AUTO.MISSION" and self.mission is None:
-                    self._start_mission(self.start_seq, t_s)
-                elif act.mode == "HOLD" and self.mission is None:
-                    self.mode = "HOLD"  # what it does before a mission (HOLD during one is refused)
+                self._set_mode(act.mode, t_s)
             elif isinstance(act, MissionSetCurrent):
-                if self.mission is not None and self.agent == 1:
+                if self.mission is not None and self.agent == 1 and not self.mode_run:
                     try:
                         self.mission.start(t_s, act.seq)
                     except ValueError as e:  # the running mission is not the stored one (uploaded since)
@@ -319,20 +329,51 @@ class Node:
                 self.log(f"failure scheduled: motor {act.motor} loses {act.speed_loss:.0%} at t = "
                          f"{act.activation_time_s:.2f} s")
 
+    def _set_mode(self, mode: str, t_s: float) -> None:
+        """PX4's AUTO modes for the formation (commands.py): HOLD stops the reference where it is
+        (a pause of the mission that AUTO.MISSION resumes from its current item), AUTO.MISSION
+        starts or resumes the stored mission, TAKEOFF / RTL / LAND fly a one-item mission of that
+        command from where the reference is (``autopilot/mission/modes.py``)."""
+        running = self.mission is not None and not self.mission.finished
+        if running and not self.mode_run:
+            self.resume_seq = self.mission.current_seq
+        if mode == "AUTO.MISSION":
+            if not (self.mode == "AUTO.MISSION" and running):
+                self._start_mission(self.start_seq if self.resume_seq is None else self.resume_seq, t_s)
+            return
+        speed = self.mission.speed_m_s if self.mission is not None else 0.0  # a mode flies at the mission's speed
+        if self.mission is not None:  # the reference stops where it is (HOLD) or starts from there
+            self.reference = (self.reference[0].copy(), np.zeros(3))
+        self.mission, self.mode_run, self.mode = None, False, mode
+        self.commands.mission_running = False
+        if mode != "HOLD":
+            items = mode_items(mode, speed, self.params.values)
+            self.mission = MissionExecutor(items, self.origin, self.slot, self.reference[0],
+                                           self.params.get("MIS_WP_TOUT"), **mission_options(self.params.values))
+            self.mission.start(t_s, 0)
+            self.mode_run = True
+        if mode == "AUTO.LAND":
+            self.gcs.statustext(mavlink.MAV_SEVERITY_NOTICE, f"LAND: descending to RTL_DESCEND_ALT "
+                                f"{self.params.get('RTL_DESCEND_ALT'):g} m and hovering: no touchdown, no ground model")
+        self.log(f"mode {mode} at t = {t_s:.2f} s")
+
     def _start_mission(self, seq: int, t_s: float) -> None:
         items = list(self.missions.items)
         if not items:
             self.gcs.statustext(mavlink.MAV_SEVERITY_WARNING, "mission start refused: no mission")
             return
         options = mission_options(self.params.values)
+        self.mode_run, self.resume_seq, self.reached = False, None, (-1, 0)
         self.mission = MissionExecutor(items, self.origin, self.slot if self.agent == 1 else -self.slot,
-                                       self.start_reference, self.params.get("MIS_WP_TOUT"), **options)
+                                       self.reference[0], self.params.get("MIS_WP_TOUT"), **options)
         if self.agent == 1 and options["acceptance"].startswith("centre") and self.agent2_estimates is None:
             # the formation's centre needs Agent 2's estimate (of the previous formation period)
             self.agent2_estimates = self.zenoh.inbox("estimate", 2, Estimate.decode)
         self.mission.start(t_s, seq)
         self.mode = "AUTO.MISSION"
         self.commands.mission_running = True
+        if self.agent == 2 and self.leader_reference is None:  # vehicle 2 reports Agent 1's progress
+            self.leader_reference = self.zenoh.inbox("reference", None, Reference.decode)
         self.log(f"mission of {len(items)} items started at t = {t_s:.2f} s")
 
     def wait_ready(self) -> None:
@@ -363,9 +404,14 @@ class Node:
     def _status(self) -> VehicleStatus:
         est = self.ap.estimator
         m = self.mission
+        if self.agent == 2 and self.leader_progress[0] >= 0:
+            seq = self.leader_progress[0]  # the formation's mission, as vehicle 1 runs it
+        else:
+            seq = (self.resume_seq or 0) if (m is None or self.mode_run) else m.current_seq
+        active = m is not None and not m.finished and not self.mode_run
         return VehicleStatus(self.armed, self.mode, est.position.copy(), est.velocity.copy(), est.quat.copy(),
-                             np.zeros(3), m.current_seq if m else 0, len(self.missions.items),
-                             mavlink.MISSION_STATE_ACTIVE if m and not m.finished else mavlink.MISSION_STATE_NOT_STARTED,
+                             np.zeros(3), seq, len(self.missions.items),
+                             mavlink.MISSION_STATE_ACTIVE if active else mavlink.MISSION_STATE_NOT_STARTED,
                              self.ap.hover_thrust_estimate())
 
     # ------------------------------------------------------------ lockstep
@@ -385,6 +431,8 @@ class Node:
             self._formation_step(t_us, t)
         t2 = time.perf_counter()
         ap.control_hil(t, self.omega_max, self.controls)
+        if self.rotors_stopped:  # a forced disarm in flight (PX4: outputs to disarmed = stop)
+            self.controls[:] = 0.0
         self.hil.send_bytes(self.hil.framer.frame(hil.CONTROLS, hil.controls_payload(t_us, self.controls, hil.LOCKSTEP,
                                                                                    hil.ARMED_MODE)))
         self.steps += 1
@@ -413,6 +461,8 @@ class Node:
         sample = self.ap.formation_estimate(self.agent, t_us, self.seq)
         if self.agent == 1:
             self._mission_step(t_us, t, sample.position)
+        elif self.leader_reference is not None:
+            self._follow_progress(t_us)
         est = sample.encode()
         self.seq += 1
         # this step's outputs, and the previous step's (the setpoint awaited may be that one's)
@@ -490,18 +540,36 @@ class Node:
                     self.hil.send(mavlink.MAVLink_command_long_message(
                         self.agent, hil.SIM_COMPONENT, hil.CMD_PAYLOAD_MASS, 0, ev.value, 0, 0, 0, 0, 0, 0))
                     self.log(f"item {ev.seq}: payload mass {ev.value:.1f} kg (forwarded to the simulator)")
-                elif ev.kind == "reached":
+                elif ev.kind == "reached" and not self.mode_run:
                     self.gcs.mission_item_reached(ev.seq)
-                elif ev.kind == "current":
+                    self.reached = (ev.seq, self.reached[1] + 1)
+                elif ev.kind == "current" and not self.mode_run:
                     self.gcs.mission_current(ev.seq)
                 elif ev.kind == "timeout":
                     self.gcs.statustext(mavlink.MAV_SEVERITY_WARNING, f"waypoint {ev.seq} timed out; moving on")
                 elif ev.kind == "finished":
-                    self.gcs.statustext(mavlink.MAV_SEVERITY_INFO, "mission finished")
+                    self.gcs.statustext(mavlink.MAV_SEVERITY_INFO, f"{self.mode} done: holding" if self.mode_run
+                                        else "mission finished")
             index, finished = self.mission.waypoint_index, self.mission.finished
             self.reference = (r, v)
         r, v = self.reference
-        self.last_reference = Reference(t_us, r, v, jump, index, finished, self.seq, self.mission_payload_kg).encode()
+        current = self.mission.current_seq if self.mission is not None and not self.mode_run else -1
+        self.last_reference = Reference(t_us, r, v, jump, index, finished, self.seq, self.mission_payload_kg,
+                                        current, *self.reached).encode()
+
+    def _follow_progress(self, t_us: int) -> None:
+        """Vehicle 2: report the formation's mission progress as vehicle 1 runs it (the Reference
+        of the previous formation period: MISSION_CURRENT on a new item, MISSION_ITEM_REACHED on a
+        new reach), so that a ground station sees both vehicles' progress."""
+        ref = self.leader_reference.wait(t_us - PERIOD_USEC, 0.0) if t_us >= PERIOD_USEC else None
+        if ref is None or ref.current_item < 0:
+            return
+        current, count = self.leader_progress
+        if ref.current_item != current:
+            self.gcs.mission_current(ref.current_item)
+        if ref.reached_count != count and ref.reached_count > 0 and ref.reached_item >= 0:
+            self.gcs.mission_item_reached(ref.reached_item)
+        self.leader_progress = (ref.current_item, ref.reached_count)
 
     def _agent2_position(self, t_us: int):
         """Agent 2's estimated position of the previous formation period (MIS_ACC_MODE 2), as the

@@ -9,19 +9,26 @@ message: an unexpected error in a handler is answered MAV_RESULT_FAILED. With MA
 on, a command from an unsigned sender is DENIED ("signing required"). The action is a small
 dataclass that the autopilot node executes. Supported:
 
-* MAV_CMD_COMPONENT_ARM_DISARM (400): param1 1 arm / 0 disarm (param2 21196: forced) -> :class:`Arm`.
-  Disarming in flight (after the lockstep started: :attr:`CommandHandler.in_flight`) is DENIED,
-  forced or not: this SITL cannot land, and the node has no motor cut-off.
-* MAV_CMD_MISSION_START (300): param1 first item (param2 last item: only the end is supported)
-  -> :class:`StartMission`; DENIED without a mission or with param1 outside it.
+* MAV_CMD_COMPONENT_ARM_DISARM (400): param1 1 arm / 0 disarm, param2 21196 forced -> :class:`Arm`.
+  PX4's meaning: disarming in flight (after the lockstep started: :attr:`CommandHandler.in_flight`)
+  is DENIED unless forced; a forced disarm in flight is ACCEPTED and stops the rotors (the node
+  sends zero actuator outputs from then on: the plant has no ground, the formation falls); arming
+  again after it is DENIED (no in-air restart). Arming an armed vehicle is ACCEPTED (no change).
+* MAV_CMD_MISSION_START (300): param1 first item, param2 last item (only the end is
+  supported) -> :class:`StartMission`; DENIED without a mission ("no mission uploaded") or with
+  param1 outside it.
 * MAV_CMD_DO_SET_MODE (176): param1 base mode with MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2
-  PX4 custom main mode, param3 sub mode. Supported PX4 modes: AUTO.MISSION (main 4 AUTO, sub 4
-  MISSION; DENIED without a mission) and HOLD (main 4 AUTO, sub 3 LOITER: what the vehicle
-  does before its mission starts; during a mission UNSUPPORTED, since the mission reference
-  cannot pause and resume without a jump, :attr:`CommandHandler.mission_running`; DENIED on a
-  vehicle that does not run the mission, :attr:`CommandHandler.runs_mission`: Agent 2 follows
-  Agent 1's) -> :class:`SetMode`; others DENIED. The legacy
-  SET_MODE message (custom_mode = main << 16 | sub << 24, PX4's px4_custom_mode) is mapped onto it.
+  PX4 custom main mode, param3 sub mode (px4_custom_mode.h). PX4's AUTO modes for the formation
+  (main 4; what each does: ``autopilot/processes/autopilot_node.py`` ``_set_mode``):
+  HOLD = AUTO.LOITER (sub 3: the reference stops where it is; during a mission a pause that
+  AUTO.MISSION resumes), AUTO.MISSION (4: DENIED without a mission), AUTO.TAKEOFF (2: straight
+  up / down to MIS_TAKEOFF_ALT where the formation is: it is airborne from the start),
+  AUTO.RTL (5: PX4's RTL, hover at RTL_DESCEND_ALT above home), AUTO.LAND (6: descend to
+  RTL_DESCEND_ALT where it is and hover: no touchdown, no ground model; said in a STATUSTEXT).
+  HOLD, TAKEOFF, RTL and LAND are DENIED on a vehicle that does not run the mission
+  (:attr:`CommandHandler.runs_mission`: Agent 2 follows Agent 1's reference); every other mode
+  (MANUAL, POSCTL, OFFBOARD, ...) is DENIED naming it -> :class:`SetMode`. The legacy SET_MODE
+  message (custom_mode = main << 16 | sub << 24, PX4's px4_custom_mode) is mapped onto it.
 * MAV_CMD_INJECT_FAILURE (420), gated by SYS_FAILURE_EN (0: DENIED, as PX4): param1 failure
   unit (only FAILURE_UNIT_SYSTEM_MOTOR 101), param2 failure type (FAILURE_TYPE_OK 0: healthy
   again, OFF 1: speed loss 1, SLOW 5: speed loss = param4), param3 motor instance 1..8 (0 =
@@ -46,10 +53,21 @@ from contract.timing import PERIOD_USEC
 
 # PX4 custom modes (src/modules/commander/px4_custom_mode.h)
 PX4_MAIN_MODE_AUTO = 4
+PX4_SUB_MODE_AUTO_TAKEOFF = 2
 PX4_SUB_MODE_AUTO_LOITER = 3  # "HOLD"
 PX4_SUB_MODE_AUTO_MISSION = 4
+PX4_SUB_MODE_AUTO_RTL = 5
+PX4_SUB_MODE_AUTO_LAND = 6
 MODES = {(PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_MISSION): "AUTO.MISSION",
-         (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER): "HOLD"}
+         (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LOITER): "HOLD",
+         (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_TAKEOFF): "AUTO.TAKEOFF",
+         (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_RTL): "AUTO.RTL",
+         (PX4_MAIN_MODE_AUTO, PX4_SUB_MODE_AUTO_LAND): "AUTO.LAND"}
+PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
+                  8: "RATTITUDE", 9: "SIMPLE", 10: "TERMINATION"}  # px4_custom_mode.h, for refusal texts
+PX4_AUTO_SUB_MODES = {1: "READY", 2: "TAKEOFF", 3: "LOITER", 4: "MISSION", 5: "RTL", 6: "LAND", 8: "FOLLOW_TARGET",
+                      9: "PRECLAND", 10: "VTOL_TAKEOFF"}
+REFERENCE_MODES = frozenset({"HOLD", "AUTO.TAKEOFF", "AUTO.RTL", "AUTO.LAND"})  # move the formation's reference
 ARM_FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (common.xml)
 MOTORS = 8
 MAX_SCHEDULE_S = 86_400.0  # s of simulation time: how far ahead a failure may be scheduled (param5)
@@ -87,7 +105,7 @@ class StartMission:
 
 @dataclass(frozen=True)
 class SetMode:
-    mode: str  # "AUTO.MISSION" | "HOLD"
+    mode: str  # a value of MODES: "AUTO.MISSION" | "HOLD" | "AUTO.TAKEOFF" | "AUTO.RTL" | "AUTO.LAND"
 
 
 @dataclass(frozen=True)
@@ -136,7 +154,8 @@ class CommandHandler:
         self.missions = missions
         self.runs_mission = bool(runs_mission)  # this vehicle runs the formation's mission (Agent 1)
         self.in_flight = False  # the node sets it when the lockstep starts (disarm is then refused)
-        self.mission_running = False  # the node sets it when it starts a mission (HOLD is then refused)
+        self.mission_running = False  # the node sets it while a mission runs (kept for the node's status)
+        self.rotors_stopped = False  # a forced disarm in flight stopped the rotors: arming again is refused
         self.scheduled_failures = 0  # accepted, not yet applied (the node keeps it current)
         self._log: list[str] = []
 
@@ -189,17 +208,25 @@ class CommandHandler:
     def _arm(self, p, t):
         if p[0] not in (0.0, 1.0):
             raise Refused(mavlink.MAV_RESULT_DENIED, f"arm: param1 {p[0]:g} (allowed 1 arm, 0 disarm)")
+        forced = p[1] == ARM_FORCE_MAGIC
+        if p[0] == 1.0 and self.rotors_stopped:
+            raise Refused(mavlink.MAV_RESULT_DENIED, "arm refused: the rotors were stopped in flight by a forced "
+                                                     "disarm; no in-air restart")
+        if p[0] == 0.0 and self.in_flight and not forced:
+            raise Refused(mavlink.MAV_RESULT_DENIED, "disarm refused: in flight (no landing in this SITL); "
+                                                     f"param2 {ARM_FORCE_MAGIC} forces it and stops the rotors")
         if p[0] == 0.0 and self.in_flight:
-            raise Refused(mavlink.MAV_RESULT_DENIED, "disarm refused: in flight (no landing in this SITL)")
-        return Arm(p[0] == 1.0, p[1] == ARM_FORCE_MAGIC)
+            self.rotors_stopped = True
+        return Arm(p[0] == 1.0, forced)
 
     def _start(self, p, t):
         n = len(self.missions.items)
         if n == 0:
-            raise Refused(mavlink.MAV_RESULT_DENIED, "mission start: no mission uploaded")
+            raise Refused(mavlink.MAV_RESULT_DENIED, "mission start refused: no mission uploaded")
         first = p[0]
         if not (math.isfinite(first) and first == int(first) and 0 <= first < n):
-            raise Refused(mavlink.MAV_RESULT_DENIED, f"mission start: item {first:g} not in 0..{n - 1}")
+            raise Refused(mavlink.MAV_RESULT_DENIED, f"mission start refused: param1 first item {first:g} "
+                                                     f"not in the mission's items 0..{n - 1}")
         return StartMission(int(first))
 
     def _mode(self, p, t):
@@ -209,14 +236,21 @@ class CommandHandler:
             raise Refused(mavlink.MAV_RESULT_DENIED, "set mode: base mode lacks CUSTOM_MODE_ENABLED")
         key = (int(p[1]), int(p[2]))
         if key not in MODES:
-            raise Refused(mavlink.MAV_RESULT_DENIED, f"mode {key[0]}/{key[1]} unsupported: AUTO.MISSION 4/4, HOLD 4/3")
+            main = PX4_MAIN_MODES.get(key[0], "unknown")
+            name = f"AUTO.{PX4_AUTO_SUB_MODES.get(key[1], 'unknown')}" if key[0] == PX4_MAIN_MODE_AUTO else main
+            supported = ", ".join(f"{v} {m}/{s}" for (m, s), v in MODES.items())
+            raise Refused(mavlink.MAV_RESULT_DENIED, f"mode {name} ({key[0]}/{key[1]}) unsupported: the formation "
+                                                     f"flies PX4's AUTO modes {supported}")
         mode = MODES[key]
-        if mode == "HOLD" and not self.runs_mission:
-            raise Refused(mavlink.MAV_RESULT_DENIED, "HOLD: the mission runs on vehicle 1; send it there")
-        if mode == "HOLD" and self.mission_running:
-            raise Refused(mavlink.MAV_RESULT_UNSUPPORTED, "HOLD during a mission: unsupported (no pause)")
+        if mode in REFERENCE_MODES and not self.runs_mission:
+            raise Refused(mavlink.MAV_RESULT_DENIED, f"{mode} refused: vehicle 1 runs the formation's reference "
+                                                     "(this vehicle follows it); send the mode to system 1")
         if mode == "AUTO.MISSION" and not self.missions.items:
-            raise Refused(mavlink.MAV_RESULT_DENIED, "AUTO.MISSION: no mission uploaded")
+            raise Refused(mavlink.MAV_RESULT_DENIED, "AUTO.MISSION refused: no mission uploaded")
+        height = {"AUTO.TAKEOFF": "MIS_TAKEOFF_ALT", "AUTO.RTL": "RTL_RETURN_ALT"}.get(mode)
+        if height and self.params.get(height) > self.params.get("GF_MAX_VER_DIST"):
+            raise Refused(mavlink.MAV_RESULT_DENIED, f"{mode} refused: {height} {self.params.get(height):g} m is above "
+                                                     f"the geofence GF_MAX_VER_DIST {self.params.get('GF_MAX_VER_DIST'):g} m")
         return SetMode(mode)
 
     def _failure(self, p, t):

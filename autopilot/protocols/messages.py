@@ -152,17 +152,25 @@ class Reference:
     seq: int = 0
     payload_mass_kg: float = 0.0  # kg, the payload mass of the mission's last USER_1 item that fired
     # (0: none yet; the formation's trim follows it with FORM_MASS_FF = 1)
-    N = 11
+    # the mission's progress as vehicle 1 reports it, so that vehicle 2 reports the same
+    # (MISSION_CURRENT, MISSION_ITEM_REACHED): the stored mission's current item (-1: none), the
+    # last item reached (-1: none yet) and how many were reached since the mission started
+    current_item: int = -1
+    reached_item: int = -1
+    reached_count: int = 0
+    N = 14
 
     def encode(self) -> bytes:
         return _pack(TYPE_REFERENCE, 1, int(self.finished), self.seq, self.time_usec,
-                     np.concatenate([self.position, self.velocity, self.jump, [self.mission_index,
-                                                                                self.payload_mass_kg]]))
+                     np.concatenate([self.position, self.velocity, self.jump,
+                                     [self.mission_index, self.payload_mass_kg, self.current_item, self.reached_item,
+                                      self.reached_count]]))
 
     @classmethod
     def decode(cls, buf: bytes) -> "Reference":
         _, flags, seq, t, v = _unpack(buf, TYPE_REFERENCE, cls.N, "Reference")
-        return cls(t, v[0:3].copy(), v[3:6].copy(), v[6:9].copy(), int(v[9]), bool(flags & 1), seq, float(v[10]))
+        return cls(t, v[0:3].copy(), v[3:6].copy(), v[6:9].copy(), int(v[9]), bool(flags & 1), seq, float(v[10]),
+                   int(v[11]), int(v[12]), int(v[13]))
 
 
 @dataclass

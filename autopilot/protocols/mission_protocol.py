@@ -16,9 +16,14 @@ https://mavlink.io/en/services/mission.html, with PX4's choices (``mavlink_missi
 * MISSION_CLEAR_ALL, MISSION_SET_CURRENT (answered with MISSION_CURRENT; refused with a
   STATUSTEXT on a vehicle that does not run the mission, :attr:`MissionProtocol.runs_mission`).
 * Only MAV_MISSION_TYPE_MISSION is stored; fence and rally get MAV_MISSION_UNSUPPORTED.
-* Every field of an item must be finite (:func:`check_item_fields`: only a waypoint's param4
-  yaw may be NaN, "keep") and x/y within latitude/longitude range, before
-  ``mission.validate_item`` checks what each command means.
+* Every field of an item must be finite (:func:`check_item_fields`: only the param4 yaw of a
+  waypoint, takeoff or land may be NaN, "keep") and x/y within latitude/longitude range, after
+  ``checks.validate_item`` checked what each command means, and then the formation's
+  capabilities (``checks.check_capability``: the geofence around home, the lowest height for
+  the load, the heaviest payload) when the owner gives :attr:`MissionProtocol.limits`. Each
+  refusal is a MISSION_ACK with its MAV_MISSION_RESULT and a STATUSTEXT with the whole reason.
+  An accepted mission that holds a NAV_LAND or the WPL home row gets a STATUSTEXT saying how
+  they are flown (LAND: a hover at RTL_DESCEND_ALT, no touchdown; the home row: not flown).
 * A transaction belongs to its sender: (sysid, compid) and the ``origin`` the link saw it come
   from (its UDP address). Another sender's MISSION_COUNT during an upload is DENIED (PX4:
   "busy"); the same ids from another origin (two ground stations both 255/190) is a conflict:
@@ -39,19 +44,22 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.mission.executor import (CMD_WAYPOINT, LAT_LIMIT_E7, LON_LIMIT_E7, MissionItem, MissionItemError,
-                                        validate_item)
+from autopilot.mission.checks import (CMD_LAND, CMD_TAKEOFF, CMD_WAYPOINT, LAT_LIMIT_E7, LON_LIMIT_E7,
+                                      MissionItemError, check_capability, is_home_row, validate_item)
+from contract.mission_item import MissionItem
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 RETRY_TIMEOUT_S = 0.25  # s, PX4 MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT (mavlink_mission.h)
 MAX_RETRIES = 20  # resends of one request: 20 x 0.25 s = PX4's 5 s MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT
 MAX_ITEMS = 500  # items per mission (PX4's DM_KEY_WAYPOINTS_OFFBOARD size is 500 on small boards)
-STATUSTEXT_LEN = 50  # characters in one STATUSTEXT (common.xml)
+STATUSTEXT_LEN = 50  # characters in one STATUSTEXT frame (common.xml)
+YAW_PARAM4 = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LAND})  # param4 yaw, NaN: keep the heading (common.xml)
 
 
 def statustext(severity: int, text: str):
-    """One STATUSTEXT message (text cut at 50 characters; the GCS link splits longer texts)."""
-    return mavlink.MAVLink_statustext_message(severity, text[:STATUSTEXT_LEN].encode("ascii", "replace"), 0, 0)
+    """A STATUSTEXT message carrying the whole ``text`` (never cut here: the GCS link sends a text
+    longer than 50 characters as MAVLink 2 chunks, STATUSTEXT id / chunk_seq)."""
+    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace"), 0, 0)
 
 
 @dataclass(frozen=True)
@@ -88,11 +96,11 @@ WRITES = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSIO
 
 def check_item_fields(item: MissionItem) -> None:
     """MissionItemError (INVALID_PARAMn naming the field) unless every float field is finite
-    (a NAV_WAYPOINT's param4 yaw may be NaN: keep the heading) and x, y are a latitude and a
+    (the param4 yaw of NAV_WAYPOINT / TAKEOFF / LAND may be NaN: keep the heading) and x, y are a latitude and a
     longitude [degE7] for every command, positional or not."""
     for name, code in _PARAM_RESULTS.items():
         v = getattr(item, name)
-        if math.isfinite(v) or (name == "param4" and item.command == CMD_WAYPOINT and math.isnan(v)):
+        if math.isfinite(v) or (name == "param4" and item.command in YAW_PARAM4 and math.isnan(v)):
             continue
         raise MissionItemError(code, f"mission item {item.seq}: {name} {v} is not finite")
     if not -LAT_LIMIT_E7 <= item.x <= LAT_LIMIT_E7:
@@ -119,16 +127,19 @@ class MissionProtocol:
 
     items: the initial mission (a sequence of MissionItem, assumed valid); the attributes
     ``retry_timeout_s``, ``max_retries`` (MIS_RETRY_TOUT, MIS_RETRY_MAX) may be changed at run time.
+    ``limits``: None (no capability checks) or a callable returning the vehicle's current
+    ``checks.MissionLimits`` (called at every item, so a changed parameter acts at the next upload).
     """
 
     def __init__(self, items=(), *, retry_timeout_s: float = RETRY_TIMEOUT_S, max_retries: int = MAX_RETRIES,
-                 max_items: int = MAX_ITEMS):
+                 max_items: int = MAX_ITEMS, limits=None):
         self.items: tuple = tuple(items)
         self.current_seq = 0
         self.version = 0  # +1 at every accepted change of the mission
         self.retry_timeout_s = float(retry_timeout_s)
         self.max_retries = int(max_retries)
         self.max_items = int(max_items)
+        self.limits = limits
         self.state = "idle"  # "idle" | "receiving" (upload) | "sending" (download)
         self.runs_mission = True  # False on a vehicle that follows another's mission: SET_CURRENT refused
         self._partner = (0, 0)
@@ -272,6 +283,8 @@ class MissionProtocol:
         try:
             validate_item(item)  # what each command means (the command first: UNSUPPORTED before a field)
             check_item_fields(item)  # ... and every field finite
+            if self.limits is not None:
+                check_capability(item, self.limits())  # ... and what the formation can fly
         except MissionItemError as e:
             self._cancel_upload(f"rejected: {e}")
             return [self._ack(src, e.result), statustext(mavlink.MAV_SEVERITY_WARNING, f"Mission rejected: {e}")]
@@ -283,7 +296,21 @@ class MissionProtocol:
         self._last_upload = (src, self._count)
         self._replace(tuple(self._received))
         self._log.append(f"mission of {self._count} items accepted from {src}")
-        return [self._ack(src, mavlink.MAV_MISSION_ACCEPTED)]
+        return [self._ack(src, mavlink.MAV_MISSION_ACCEPTED)] + self._notices()
+
+    def _notices(self) -> list:
+        """STATUSTEXTs that say how the accepted mission's LAND items and WPL home row are flown."""
+        out = []
+        home = self.limits().home if self.limits is not None else None
+        if home is not None and self.items and is_home_row(self.items[0], home):
+            out.append(statustext(mavlink.MAV_SEVERITY_INFO, "Mission: item 0 is the WPL home row (home on the "
+                                                             "ground): stored, not flown"))
+        lands = [it.seq for it in self.items if it.command == CMD_LAND]
+        if lands:
+            out.append(statustext(mavlink.MAV_SEVERITY_NOTICE,
+                                  f"Mission: NAV_LAND (item {', '.join(map(str, lands))}) hovers at RTL_DESCEND_ALT "
+                                  f"above ground: no touchdown, there is no ground model"))
+        return out
 
     def _on_request_list(self, msg, src, t):
         if self.state == "receiving":

@@ -33,7 +33,7 @@ from autopilot.estimation import estimator_params, hover_thrust
 
 from autopilot import nominal
 from autopilot.protocols.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S, statustext
-from autopilot.params import ParamSpec, table
+from autopilot.params import MISSION_LIMITS, ParamSpec, table
 
 PARAMS = table(
     ParamSpec("SYS_FAILURE_EN", 0.0, "-", 0.0, 1.0,
@@ -68,10 +68,10 @@ RUNTIME_PARAMS = frozenset({
     "MPC_USE_HTE",  # autopilot_node: VehicleAutopilot.use_hover_thrust_estimate
     "MIS_WP_TOUT", "MIS_ACC_RAD", "MIS_ACC_MODE", "MIS_TOUT_PAYLD",  # read at every mission start
     "MIS_RETRY_TOUT", "MIS_RETRY_MAX",  # autopilot_node: MissionProtocol.retry_timeout_s / max_retries
-})
+}) | frozenset(MISSION_LIMITS)  # read at every upload, mission start and mode change (params.py)
 LIST_VALUES_PER_TICK = 10  # PARAM_VALUEs of running lists per tick (all senders together)
 MAX_LISTS = 4  # senders with a PARAM_REQUEST_LIST in flight at once
-TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, hover_thrust.PARAMS, PARAMS)
+TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, hover_thrust.PARAMS, PARAMS, MISSION_LIMITS)
 
 
 class ParamServer:

@@ -22,6 +22,13 @@ def wire(msg, mav):
     return parser.parse_buffer(msg.pack(mav))[0]
 
 
+def full_text(h, command, *p):
+    """The STATUSTEXT as the handler makes it (whole; one MAVLink frame carries 50 characters)."""
+    p = list(p) + [0.0] * (7 - len(p))
+    replies, _ = h.handle(wire(mavlink.MAVLink_command_long_message(1, 1, command, 0, *p), gcs_mav), 0)
+    return replies[1].text
+
+
 def handler(failure_enabled=True, mission=True):
     params = ParamServer(values={"SYS_FAILURE_EN": 1.0 if failure_enabled else 0.0})
     items = items_from_local([("waypoint", (10.0, 0.0, -50.0), 5.0, 0.5), ("payload", 150.0)], HOME) if mission else ()
@@ -155,22 +162,38 @@ def test_unsigned_commands_are_denied():
 
 
 def test_no_ack_that_does_not_tell_the_truth():
-    """Disarm once flying, HOLD during a mission or off the mission vehicle, AUTO.MISSION
-    without a mission: refused with the reason, never ACCEPTED and ignored."""
+    """PX4's meaning of arming (commander: disarm in flight only when forced, 21196) and the
+    formation's AUTO modes: refused with the reason, never ACCEPTED and ignored."""
     h = handler()
     flag = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     assert cmd(h, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)[:2] == (ACCEPTED, Arm(False, False))  # before the start
     h.in_flight = True
-    for force in (0.0, 21196.0):
-        result, action, texts = cmd(h, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, force)
-        assert (result, action) == (DENIED, None) and "in flight" in texts[0].text
-    assert cmd(h, mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, 3.0)[:2] == (ACCEPTED, SetMode("HOLD"))  # before a mission
-    h.mission_running = True
-    assert cmd(h, mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, 3.0)[:2] == (UNSUPPORTED, None)
+    result, action, texts = cmd(h, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0)
+    assert (result, action) == (DENIED, None) and "in flight" in texts[0].text
+    # the whole reason leaves the handler (the GCS link sends it as MAVLink 2 chunks of 50)
+    replies, _ = h.handle(wire(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0), gcs_mav), 0)
+    assert replies[1].text == ("disarm refused: in flight (no landing in this SITL); param2 21196 forces "
+                                        "it and stops the rotors")
+    assert cmd(h, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0)[:2] == (ACCEPTED, Arm(False, True))
+    result, action, texts = cmd(h, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)  # no in-air restart
+    assert (result, action) == (DENIED, None) and "rotors were stopped" in texts[0].text
+    for sub, mode in ((3, "HOLD"), (2, "AUTO.TAKEOFF"), (5, "AUTO.RTL"), (6, "AUTO.LAND"), (4, "AUTO.MISSION")):
+        assert cmd(h, mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, float(sub))[:2] == (ACCEPTED, SetMode(mode))
+    result, action, texts = cmd(h, mavlink.MAV_CMD_DO_SET_MODE, flag, 3.0, 0.0)  # POSCTL
+    assert (result, action) == (DENIED, None) and "POSCTL" in texts[0].text
+    assert "AUTO.RTL 4/5" in full_text(h, mavlink.MAV_CMD_DO_SET_MODE, flag, 3.0, 0.0)
     follower = CommandHandler(ParamServer(), MissionProtocol(), runs_mission=False)
-    result, _, texts = cmd(follower, mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, 3.0)
-    assert result == DENIED and "vehicle 1" in texts[0].text
-    assert cmd(handler(mission=False), mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, 4.0)[:2] == (DENIED, None)
+    for sub in (3, 2, 5, 6):
+        result, _, texts = cmd(follower, mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, float(sub))
+        assert result == DENIED and "vehicle 1" in texts[0].text
+    result, _, texts = cmd(handler(mission=False), mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, 4.0)
+    assert result == DENIED and "no mission" in texts[0].text
+    result, _, texts = cmd(handler(mission=False), mavlink.MAV_CMD_MISSION_START, 0.0)
+    assert result == DENIED and "no mission uploaded" in texts[0].text
+    # a mode's target outside the geofence: GF_MAX_VER_DIST 100 m < RTL_RETURN_ALT 120 m
+    fenced = CommandHandler(ParamServer(values={"GF_MAX_VER_DIST": 100.0, "RTL_RETURN_ALT": 120.0}), MissionProtocol())
+    result, _, texts = cmd(fenced, mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, 5.0)
+    assert result == DENIED and "GF_MAX_VER_DIST 100 m" in full_text(fenced, mavlink.MAV_CMD_DO_SET_MODE, flag, 4.0, 5.0)
 
 
 def test_an_error_inside_a_handler_is_failed_not_raised():

@@ -43,7 +43,7 @@ def test_quantisation_of_a_waypoint_is_within_half_a_degE7_unit():
 
 
 @pytest.mark.parametrize("item, result, word", [
-    (MissionItem(0, 6, 22, x=455026000, y=91560000, z=20.0), mavlink.MAV_MISSION_UNSUPPORTED, "command 22"),
+    (MissionItem(0, 6, 84, x=455026000, y=91560000, z=20.0), mavlink.MAV_MISSION_UNSUPPORTED, "command 84"),  # VTOL takeoff
     (MissionItem(0, 6, 16, 5.0, 0.5, x=910000000, y=91560000, z=20.0), mavlink.MAV_MISSION_INVALID_PARAM5_X, "latitude"),
     (MissionItem(0, 6, 16, 5.0, 0.5, x=455026000, y=-1800000001, z=20.0), mavlink.MAV_MISSION_INVALID_PARAM6_Y, "longitude"),
     (MissionItem(0, 6, 16, 5.0, 0.5, x=455026000, y=91560000, z=-5.0), mavlink.MAV_MISSION_INVALID_PARAM7, "altitude"),
@@ -251,4 +251,5 @@ def test_timed_out_waypoint_payload_is_skipped_or_applied():
 def test_mission_options_map_the_served_parameters():
     from autopilot.mission.executor import mission_options
     assert mission_options({"MIS_ACC_MODE": 3.0, "MIS_TOUT_PAYLD": 1.0, "MIS_ACC_RAD": 0.7}) == {
-        "default_radius_m": 0.7, "acceptance": "centre-horizontal", "timeout_payload": "apply"}
+        "default_radius_m": 0.7, "acceptance": "centre-horizontal", "timeout_payload": "apply",
+        "rtl_return_alt_m": 60.0, "rtl_descend_alt_m": 20.0}  # RTL_RETURN_ALT, RTL_DESCEND_ALT defaults

@@ -1,4 +1,5 @@
 """The MAVLink parameter protocol (https://mavlink.io/en/services/parameter.html), PX4 behaviour."""
+from autopilot.params import MISSION_LIMITS
 import math
 
 import numpy as np
@@ -44,7 +45,7 @@ def param_set(name, value, ptype=mavlink.MAV_PARAM_TYPE_REAL32):
 def test_list_serves_the_union_with_index_and_count():
     server = ParamServer()
     n_expected = (len(nominal.PARAMS) + len(control_params.PARAMS) + len(estimator_params.PARAMS)
-                  + len(hover_thrust.PARAMS) + len(PARAMS))
+                  + len(hover_thrust.PARAMS) + len(PARAMS) + len(MISSION_LIMITS))
     assert send(server, mavlink.MAVLink_param_request_list_message(1, 1)) == []  # paced: tick() sends
     sent, ticks = drain(server)
     replies = [m for _, m in sent]
