@@ -4,7 +4,8 @@ pymavlink ground station (sysid 255, compid 190, as QGC) that uploads TAKEOFF / 
 LOITER_TIME / RTL in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT to both vehicles, starts the mission and
 sees MISSION_CURRENT and MISSION_ITEM_REACHED for every item from BOTH vehicles (vehicle 2
 reports the formation's progress as vehicle 1 runs it); the capability refusals arrive as a
-MISSION_ACK with the field's result and the whole reason in a STATUSTEXT.
+MISSION_ACK with the field's result and the reason in a STATUSTEXT. Then MAVProxy itself loads
+mission_files/tc1.waypoints (its ``wp load``, home row included).
 
 Geometry (tc2's start: the reference at 50 m above home): a DO_CHANGE_SPEED 1 m/s, TAKEOFF to
 53 m where the formation is, a waypoint 4 m North, a 2 s loiter 4 m North-East of it, RTL with
@@ -14,6 +15,9 @@ Small moves at 1 m/s so that the 2 m acceptance radius (MIS_ACC_RAD) is met with
 import math
 import re
 import socket
+import subprocess
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -27,6 +31,7 @@ from tests.integration.conftest import SitlRun, free_offset
 
 pytestmark = pytest.mark.integration
 MISSION_TYPE = mav.MAV_MISSION_TYPE_MISSION
+ROOT = Path(__file__).resolve().parents[2]
 PARAMS = ("RTL_RETURN_ALT=53", "RTL_DESCEND_ALT=50", "MIS_ACC_RAD=2")
 
 
@@ -148,3 +153,46 @@ def test_qgc_style_mission_reaches_every_item_on_both_vehicles(served):
         assert not re.search(r"Traceback", log), log[-2000:]
     finally:
         gcs.conn.close()
+
+
+def test_mavproxy_wp_load_of_tc1_waypoints_is_accepted(served, tmp_path):
+    """MAVProxy 1.8.75 (the real program, driven on its stdin as a user types): ``wp load
+    mission_files/tc1.waypoints`` sends the 5 rows, home row first (MAVProxy numbers as
+    ArduPilot), and gets MISSION_ACK ACCEPTED; ``wp list`` reads the 5 back. Its master is
+    ``udpout`` to vehicle 1's port (PX4 SITL answers where a GCS is heard from): one udpin link
+    on the GCS port carries both vehicles, and MAVProxy answers the last sender."""
+    mission = ROOT / "mission_files" / "tc1.waypoints"
+    proc = subprocess.Popen([sys.executable, "-m", "MAVProxy.mavproxy", f"--master=udpout:127.0.0.1:{served.ports.local(0)}",
+                             "--target-system=1", "--source-system=255", "--default-modules=wp,param",
+                             f"--state-basedir={tmp_path}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, bufsize=1, cwd=str(tmp_path))
+    lines = []
+    threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True).start()
+
+    def wait(text, timeout_s):
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if any(text in line for line in lines):
+                return True
+            time.sleep(0.1)
+        return False
+
+    try:
+        assert wait("Detected vehicle 1", 60.0), "".join(lines[-20:])
+        proc.stdin.write(f"wp load {mission}\n")
+        proc.stdin.flush()
+        assert wait("Got MISSION_ACK: TYPE_MISSION: ACCEPTED", 30.0), "".join(lines[-20:])
+        proc.stdin.write("wp list\n")
+        proc.stdin.flush()
+        assert wait("Saved 5 waypoints", 30.0), "".join(lines[-20:])
+    finally:
+        proc.kill()
+        proc.wait(10)
+    rows = [r.split("\t") for r in (tmp_path / "way.txt").read_text().splitlines()[1:]]
+    sent = [r.split("\t") for r in mission.read_text().splitlines()[1:]]
+    assert [(r[2], r[3]) for r in rows] == [(s[2], s[3]) for s in sent]  # frame, command of each row
+    # positions back within pymavlink's "%f" (6 decimals: 5e-7 deg) plus one degE7 (MAVProxy
+    # truncates deg * 1e7 when it sends), altitudes exact (float32 of 122 and 20)
+    for r, s in zip(rows, sent):
+        assert float(r[8]) == pytest.approx(float(s[8]), abs=6e-7) and float(r[10]) == pytest.approx(float(s[10]))
+    assert re.search(r"mission of 5 items accepted from \(255, \d+\)", served.log("autopilot1"))
