@@ -25,8 +25,12 @@ Ground-station link security (issue 12): ``--signing-key FILE`` (32-byte key as 
 characters, ``contract.signing``) turns MAVLink 2 signing on: the vehicle signs what it sends
 and refuses unsigned commands, parameter writes and mission writes (``autopilot/links/gcs_link.py``).
 What a ground station asks is done or refused, never ACCEPTED and ignored: disarm in flight is
-refused (no landing here), HOLD during a mission is unsupported, MISSION_SET_CURRENT restarts
-Agent 1's running mission at that item (before the start: the item AUTO.MISSION starts from).
+refused unless forced (PX4's 21196), and a forced one stops the rotors (zero actuator outputs);
+PX4's AUTO modes move the formation's reference (``_set_mode``: HOLD pauses, AUTO.MISSION resumes,
+TAKEOFF / RTL / LAND fly ``autopilot/mission/modes.py``); MISSION_SET_CURRENT restarts Agent 1's
+running mission at that item (before the start, or during a mode: the item AUTO.MISSION starts
+from). Vehicle 2 reports the formation's mission progress (MISSION_CURRENT, MISSION_ITEM_REACHED)
+from Agent 1's Reference.
 
 Before the first step the process answers the ground station (mission upload, parameters,
 arm, mission start) and reports ready to the simulator by a HEARTBEAT with the armed flag
@@ -324,6 +328,8 @@ class Node:
                     self.log(f"mission restarted at item {act.seq} at t = {t_s:.2f} s (MISSION_SET_CURRENT)")
                 else:
                     self.start_seq = act.seq
+                    if self.resume_seq is not None:  # interrupted by HOLD or a mode: resume there
+                        self.resume_seq = act.seq
             elif isinstance(act, InjectFailure):
                 self.failures.append(act)
                 self.log(f"failure scheduled: motor {act.motor} loses {act.speed_loss:.0%} at t = "

@@ -5,7 +5,9 @@ LOITER_TIME / RTL in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT to both vehicles, starts 
 sees MISSION_CURRENT and MISSION_ITEM_REACHED for every item from BOTH vehicles (vehicle 2
 reports the formation's progress as vehicle 1 runs it); the capability refusals arrive as a
 MISSION_ACK with the field's result and the reason in a STATUSTEXT. Then MAVProxy itself loads
-mission_files/tc1.waypoints (its ``wp load``, home row included).
+mission_files/tc1.waypoints (its ``wp load``, home row included). Last, PX4's modes and a forced
+disarm: AUTO.TAKEOFF climbs to MIS_TAKEOFF_ALT (55 m), POSCTL is refused, and a disarm in flight
+is refused unless forced; forced, the rotors stop and the formation falls (there is no ground).
 
 Geometry (tc2's start: the reference at 50 m above home): a DO_CHANGE_SPEED 1 m/s, TAKEOFF to
 53 m where the formation is, a waypoint 4 m North, a 2 s loiter 4 m North-East of it, RTL with
@@ -32,7 +34,7 @@ from tests.integration.conftest import SitlRun, free_offset
 pytestmark = pytest.mark.integration
 MISSION_TYPE = mav.MAV_MISSION_TYPE_MISSION
 ROOT = Path(__file__).resolve().parents[2]
-PARAMS = ("RTL_RETURN_ALT=53", "RTL_DESCEND_ALT=50", "MIS_ACC_RAD=2")
+PARAMS = ("RTL_RETURN_ALT=53", "RTL_DESCEND_ALT=50", "MIS_ACC_RAD=2", "MIS_TAKEOFF_ALT=55")
 
 
 @pytest.fixture(scope="module")
@@ -196,3 +198,37 @@ def test_mavproxy_wp_load_of_tc1_waypoints_is_accepted(served, tmp_path):
     for r, s in zip(rows, sent):
         assert float(r[8]) == pytest.approx(float(s[8]), abs=6e-7) and float(r[10]) == pytest.approx(float(s[10]))
     assert re.search(r"mission of 5 items accepted from \(255, \d+\)", served.log("autopilot1"))
+
+
+def test_modes_and_a_forced_disarm_as_px4(served):
+    """AUTO.TAKEOFF (4/2): ACCEPTED, HEARTBEAT custom_mode 0x02040000 (px4_custom_mode.h), the
+    formation climbs from 50 m to MIS_TAKEOFF_ALT 55 m; POSCTL (3/0) DENIED; HOLD on vehicle 2
+    DENIED. Then COMPONENT_ARM_DISARM 0 with param2 21196 (forced) in flight: ACCEPTED, vehicle 1
+    disarmed, its rotors stop (zero outputs) and it falls: down faster than 3 m/s within seconds
+    (free fall would give 9.8 m/s each second, the cable and drag take some)."""
+    gcs = Gcs(served)
+    flag = float(mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    try:
+        assert gcs.recv(1, "HEARTBEAT", 60.0) is not None
+        assert gcs.command(1, mav.MAV_CMD_DO_SET_MODE, flag, 4.0, 2.0) == mav.MAV_RESULT_ACCEPTED
+        hb = gcs.recv(1, "HEARTBEAT", 5.0, cond=lambda m: m.custom_mode == 0x02040000)
+        assert hb is not None, "no HEARTBEAT in AUTO.TAKEOFF"
+        pos = None
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            pos = gcs.recv(1, "LOCAL_POSITION_NED", 5.0)
+            if pos is not None and abs(-pos.z - 55.0) < 1.0 and abs(pos.vz) < 0.2:
+                break
+        assert pos is not None and abs(-pos.z - 55.0) < 1.0, pos
+        assert gcs.command(1, mav.MAV_CMD_DO_SET_MODE, flag, 3.0, 0.0) == mav.MAV_RESULT_DENIED
+        assert gcs.command(2, mav.MAV_CMD_DO_SET_MODE, flag, 4.0, 3.0) == mav.MAV_RESULT_DENIED
+        assert gcs.command(1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == mav.MAV_RESULT_DENIED
+        assert gcs.command(1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == mav.MAV_RESULT_ACCEPTED
+        hb = gcs.recv(1, "HEARTBEAT", 5.0, cond=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert hb is not None, "vehicle 1 still armed after a forced disarm"
+        fall = gcs.recv(1, "LOCAL_POSITION_NED", 30.0, cond=lambda m: m.vz > 3.0)
+        assert fall is not None, "vehicle 1 does not fall after a forced disarm"
+        assert gcs.command(1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == mav.MAV_RESULT_DENIED  # no in-air restart
+        assert re.search(r"forced disarm in flight at t = [\d.]+ s: zero actuator outputs", served.log("autopilot1"))
+    finally:
+        gcs.conn.close()
