@@ -222,9 +222,9 @@ def test_bad_uploads_nack_and_keep_the_previous_mission(served, gcs):
          mav.MAV_MISSION_UNSUPPORTED, r"mission item 1: command 999 is not supported"),
         ("latitude 95 deg", [good, MissionItem(1, 2, 31010, 100.0),
                              _RawItem(2, 6, 16, 1.0, 2.0, 0.0, 0.0, 950000000, y, z, 1)],
-         mav.MAV_MISSION_INVALID_PARAM5_X, r"mission item 2: x latitude 950000000 degE7 outside"),
+         mav.MAV_MISSION_INVALID_PARAM5_X, r"mission item 2 \(NAV_WAYPOINT\): x latitude 950000000 degE7 outside"),
         ("payload 5000 kg", [good, MissionItem(1, 2, 31010, 5000.0)],
-         mav.MAV_MISSION_INVALID_PARAM1, r"mission item 1: param1 payload mass 5000.0 kg outside"),
+         mav.MAV_MISSION_INVALID_PARAM1, r"mission item 1 \(USER_1 payload mass\): param1 payload mass 5000.0 kg outside"),
     ]
     for what, items, result, log_re in cases:
         n_log = len(re.findall(log_re, served.log("autopilot1")))
