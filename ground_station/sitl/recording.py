@@ -6,10 +6,15 @@ after the run reads the estimates and setpoints the formation nodes logged
 (``sim/truth.csv``) into the time series of ``slung run``; ``write_setpoints`` writes
 ``setpoints.csv`` (every formation Setpoint of the nodes' logs: stamp, agent, mode 0 L1 /
 1 BASELINE / 2 HOVER, acceleration and L1 part [m/s^2], swing [rad, rad/s]).
+Nothing is computed from an incomplete truth log: ``check_truth`` holds ``sim/truth.csv``
+against the row count and last stamp of ``sim/simulator_summary.json`` (the simulator writes it
+last, on any stop it survives) and raises :class:`IncompleteOutput` naming the file otherwise.
 """
 from __future__ import annotations
 
 from pathlib import Path
+
+import json
 
 import numpy as np
 import zenoh
@@ -19,6 +24,7 @@ from autopilot.protocols.message_log import read_record
 from autopilot.protocols.messages import Estimate, Reference, Setpoint, key
 from contract.frames import quat_to_euler
 from ground_station.reports.timeseries import COLUMN_NAMES, SLICES, TimeSeries
+from ground_station.sitl.supervision import SitlError
 
 RECORDER_CAPACITY = 1 << 16  # References queued between two polls (50 ms): minutes of traffic at 10x real time
 
@@ -99,11 +105,39 @@ def write_setpoints(path: Path, rec: Recorder) -> int:
     return len(rows)
 
 
+class IncompleteOutput(SitlError):
+    """An output of the run is missing or shorter than its writer says: nothing is computed from it."""
+
+
+def check_truth(truth_csv: Path, truth: np.ndarray, t_col: int) -> None:
+    """IncompleteOutput unless ``truth`` (the rows read from ``truth_csv``, stamps [s] in column
+    ``t_col``) is every row the simulator's summary beside it says it wrote."""
+    summary_path = truth_csv.parent / "simulator_summary.json"
+    where = f"{truth_csv.parent.name}/{truth_csv.name}"
+    if not summary_path.exists():
+        raise IncompleteOutput(f"{truth_csv.parent.name}/simulator_summary.json is missing: the simulator did not "
+                               f"complete its outputs (stopped before it could); no indicators computed from "
+                               f"{where} ({len(truth)} rows)")
+    summary = json.loads(summary_path.read_text())
+    if summary.get("outputs_incomplete"):
+        raise IncompleteOutput(f"the simulator could not complete {'; '.join(summary['outputs_incomplete'])}")
+    rows, last = summary.get("truth_rows"), summary.get("truth_last_t_s")
+    got_last = float(truth[-1, t_col]) if len(truth) else None
+    if rows != len(truth) or (rows and (last is None or got_last is None or abs(got_last - last) > 1e-9)):
+        raise IncompleteOutput(f"{where}: {len(truth)} rows up to t = {got_last} s, but the simulator wrote "
+                               f"{rows} rows up to t = {last} s: the file is incomplete")
+
+
 def series_from_logs(truth_csv: Path, rec: Recorder) -> TimeSeries:
-    """The run's time series in ``slung run``'s columns from the truth log and the Zenoh record."""
+    """The run's time series in ``slung run``'s columns from the truth log and the Zenoh record
+    (IncompleteOutput when the truth log is missing or incomplete, ``check_truth``)."""
+    if not truth_csv.exists():
+        raise IncompleteOutput(f"{truth_csv.parent.name}/{truth_csv.name} is missing: the simulator wrote no "
+                               "truth log; no indicators computed")
     names = truth_csv.open().readline().strip().split(",")
     truth = np.loadtxt(truth_csv, delimiter=",", skiprows=1, ndmin=2)
     col = {n: j for j, n in enumerate(names)}
+    check_truth(truth_csv, truth, col["t"])
     ts = TimeSeries(len(truth))
     for row in truth:
         t_us = int(round(row[col["t"]] * 1e6))

@@ -129,7 +129,7 @@ class HilServer:
         t0 = time.perf_counter()
         self.world, trim = build_world(self.cfg)
         self.plant = self.world.plant
-        self.truth_log = TruthLog(self.plant.truth)
+        self.truth_log = TruthLog(self.plant.truth, self.out_dir)  # streamed from the first row
         # compile (or load from cache) the numba cores before the lockstep loop: a scratch copy
         scratch = World(self.plant.truth, trim.state, trim.rotor_cmd, seed=0)
         scratch.sense()
@@ -455,6 +455,9 @@ class HilServer:
                       (now.user - self.cpu_start.user, now.system - self.cpu_start.system))
         cpu = user + sys_
         sim = self.k * self.dt
+        incomplete = self._close_outputs()  # [what could not be completed, and why]
+        if incomplete and code == EXIT_OK:
+            code, reason = EXIT_INTERNAL, f"{reason}; outputs incomplete: {'; '.join(incomplete)}"
         summary = {
             "reason": reason, "exit_code": code, "steps": self.k, "sim_time_s": sim, "wall_s": wall,
             "real_time_factor": sim / wall if wall > 0 else None,
@@ -462,21 +465,36 @@ class HilServer:
             "cpu_user_s": user, "cpu_system_s": sys_, "cpu_us_per_step": 1e6 * cpu / self.k if self.k else None,
             "wall_us_per_step": {name: 1e6 * v / self.k if self.k else None for name, v in zip(PHASES, self.phase_s)},
             "wall_us_per_step_by_k_mod_5": [1e6 * v / n if n else None for v, n in zip(self.slot_s, self.slot_n)],
-            "truth_rows": 0 if self.truth_log is None else self.truth_log.n,
+            "truth_rows": 0 if self.truth_log is None else self.truth_log.rows_written,
+            "truth_last_t_s": None if self.truth_log is None else self.truth_log.last_t_s,
+            "outputs_incomplete": incomplete,
             "seed": self.cfg.seed, "gate": self.gate, "events": self.events,
             "dropped": {f"vehicle {l.index + 1}": {"bad_data_events": l.bad_events, "bad_data_bytes": l.bad_bytes,
                                                    **l.notes} for l in self.links if l is not None},
             "refused": {f"vehicle {g.index + 1}": dict(g.refused) for g in self.port_gates},
         }
         if self.out_dir is not None:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            if self.truth_log is not None:
-                self.truth_log.write(self.out_dir)
-            (self.out_dir / "simulator_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+            try:
+                self.out_dir.mkdir(parents=True, exist_ok=True)
+                (self.out_dir / "simulator_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+            except OSError as e:
+                log(f"FAILED: simulator_summary.json not written: {e}")
+                code = code or EXIT_INTERNAL
         rtf = f", {sim / wall:.1f}x real time" if wall > 0 else ""
         log(f"{'stopped' if code == EXIT_OK else 'FAILED'}: {reason} ({self.k} steps, {sim:.3f} s simulated, "
             f"{wall:.2f} s wall{rtf}); exit {code}")
         return code
+
+
+    def _close_outputs(self) -> list[str]:
+        """Complete every streamed output; returns the ones that could not be, with the reason."""
+        incomplete = []
+        if self.truth_log is not None:
+            try:
+                self.truth_log.close()
+            except OSError as e:
+                incomplete.append(f"truth.csv ({self.truth_log.rows_written} rows written): {e}")
+        return incomplete
 
 
 def _on_signal(signum, _frame):

@@ -1,4 +1,14 @@
-"""The simulator's truth log: the plant at 100 Hz, written as ``truth.csv`` at the end of a run.
+"""The simulator's truth log: the plant at 100 Hz, streamed to ``truth.csv`` as the run goes.
+
+Rows are buffered and written (formatted as ``np.savetxt(..., fmt="%.17g", delimiter=",")``
+formats them, so a completed file is byte for byte what a single write at the end gave) every
+FLUSH_ROWS rows or FLUSH_S of wall time, whichever comes first, and on ``close`` (normal end,
+SIGINT, SIGTERM): a stopped or killed simulator leaves a file of whole rows, at most FLUSH_S
+behind. SIGINT/SIGTERM are held back while a batch is written (no half-written batch, no batch
+written twice). Nothing is kept in memory beyond one batch: a session of any length has a flat
+footprint. ``rows_written`` and ``last_t_s`` go into simulator_summary.json, which the ground
+station checks against the file before it computes anything from it
+(``ground_station/sitl/recording.py``).
 
 One row every ``DECIMATION`` plant steps (500 Hz / 5 = 100 Hz, the formation rate), taken at
 t_k after the step's physical events (faults, payload mass) are applied and before the plant
@@ -17,6 +27,8 @@ expression exactly along the bodies' velocities.
 from __future__ import annotations
 
 import math
+import signal
+import time
 from pathlib import Path
 
 import numpy as np
@@ -49,7 +61,10 @@ for _i in (1, 2):
 GROUPS += PAYLOAD_GROUPS + [IDEAL_POWER_GROUP]
 
 COLUMN_NAMES, SLICES, N_COLUMNS = column_layout(GROUPS)
-CHUNK_ROWS = 6000  # rows per allocation (60 s at 100 Hz)
+FLUSH_ROWS = 500  # rows per batch written (5 s simulated at 100 Hz)
+FLUSH_S = 0.5  # s of wall time, longest a recorded row waits for its write
+ROW_FORMAT = ",".join(["%.17g"] * N_COLUMNS) + "\n"  # np.savetxt's row format for fmt="%.17g", delimiter=","
+HEADER = ",".join(COLUMN_NAMES) + "\n"  # np.savetxt's header line with comments=""
 # the kernel's column arithmetic relies on this order of GROUPS
 C_VEH = SLICES["r1"].start
 VEH_COLS = SLICES["r2"].start - C_VEH
@@ -143,50 +158,82 @@ def fill_row(row, t, k, x, aux, rotor_cmd, health, payload_mass, home_alt, radiu
 
 
 class TruthLog:
-    """Rows of the plant's truth, grown in chunks of CHUNK_ROWS (no limit on the run length)."""
+    """Rows of the plant's truth, streamed to ``out_dir/truth.csv`` in batches (see the module
+    docstring); without ``out_dir`` the rows are only counted (the numba warm-up)."""
 
-    def __init__(self, truth):
+    def __init__(self, truth, out_dir=None, flush_rows: int = FLUSH_ROWS, flush_s: float = FLUSH_S,
+                 clock=time.monotonic):
         self.radius = truth.rotor_radius
         self.home_alt = truth.home_alt_m
-        self._chunks = [np.full((CHUNK_ROWS, N_COLUMNS), np.nan)]
-        self._row = 0  # next row in the last chunk
+        self._buf = np.full((flush_rows, N_COLUMNS), np.nan)
+        self._row = 0  # rows in the buffer
+        self.rows_written = 0  # rows in the file
+        self.last_t_s = None  # s, stamp of the last row written
+        self._flush_s, self._clock = flush_s, clock
+        self._flushed_at = clock()
+        self._f = None
+        self.path = None
+        if out_dir is not None:
+            out = Path(out_dir)
+            out.mkdir(parents=True, exist_ok=True)
+            write_columns(out / "truth_columns.txt")
+            self.path = out / "truth.csv"
+            self._f = open(self.path, "w")
+            self._f.write(HEADER)
+            self._f.flush()
 
     @property
     def n(self) -> int:
-        return (len(self._chunks) - 1) * CHUNK_ROWS + self._row
+        """Rows recorded (written or waiting in the buffer)."""
+        return self.rows_written + self._row
 
     def record(self, k: int, t: float, plant, rotor_cmd) -> None:
         """Append the row of t_k (call after the step's events, before ``plant.step``);
         rotor_cmd: (2, 8) rad/s, the commands the plant holds over this step."""
-        if self._row == CHUNK_ROWS:
-            self._chunks.append(np.full((CHUNK_ROWS, N_COLUMNS), np.nan))
-            self._row = 0
-        fill_row(self._chunks[-1][self._row], float(t), float(k), plant.x, plant.aux, rotor_cmd,
+        fill_row(self._buf[self._row], float(t), float(k), plant.x, plant.aux, rotor_cmd,
                  plant.health, float(plant.payload_mass), self.home_alt, self.radius)
         self._row += 1
+        if self._row == len(self._buf) or self._clock() - self._flushed_at >= self._flush_s:
+            self.flush()
 
-    def array(self) -> np.ndarray:
-        """(n, N_COLUMNS) rows recorded so far."""
-        full = self._chunks[:-1] + [self._chunks[-1][:self._row]]
-        return np.concatenate(full, axis=0)
+    def flush(self) -> None:
+        """Write the buffered rows as whole lines and hand them to the OS."""
+        self._flushed_at = self._clock()
+        if self._row == 0:
+            return
+        n = self._row
+        if self._f is None:
+            self.rows_written += n
+            self.last_t_s = float(self._buf[n - 1, 0])
+            self._row = 0
+            return
+        text = (ROW_FORMAT * n) % tuple(self._buf[:n].ravel().tolist())
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:  # the write and the count as one step: a signal waits until both are done
+            self._f.write(text)
+            self._f.flush()
+            self.rows_written += n
+            self.last_t_s = float(self._buf[n - 1, 0])
+            self._row = 0
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
-    def column(self, group: str) -> np.ndarray:
-        out = self.array()[:, SLICES[group]]
-        return out[:, 0] if out.shape[1] == 1 else out
+    def close(self) -> None:
+        """Write what is buffered and close the file (OSError if the disk refused it)."""
+        try:
+            self.flush()
+        finally:
+            if self._f is not None and not self._f.closed:
+                self._f.close()
 
-    def write(self, out_dir) -> Path:
-        """Write ``truth.csv`` (one header line of column names) and ``truth_columns.txt``."""
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        path = out / "truth.csv"
-        # %.17g: float64 round-trips exactly (the SITL indicators come from this file)
-        np.savetxt(path, self.array(), delimiter=",", header=",".join(COLUMN_NAMES), comments="", fmt="%.17g")
-        with open(out / "truth_columns.txt", "w") as f:
-            f.write("column group, columns, unit, meaning\n")
-            for g, n, suf, unit, meaning in GROUPS:
-                cols = g if n == 1 else " ".join(f"{g}_{s}" for s in suf)
-                f.write(f"{g}, {cols}, {unit}, {meaning}\n")
-        return path
+
+def write_columns(path: Path) -> None:
+    """``truth_columns.txt``: each column group's columns, unit and meaning."""
+    with open(path, "w") as f:
+        f.write("column group, columns, unit, meaning\n")
+        for g, n, suf, unit, meaning in GROUPS:
+            cols = g if n == 1 else " ".join(f"{g}_{s}" for s in suf)
+            f.write(f"{g}, {cols}, {unit}, {meaning}\n")
 
 
 def read_truth_csv(path) -> dict:
