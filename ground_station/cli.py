@@ -78,6 +78,7 @@ def cmd_run_single(a) -> int:
 
 def cmd_run(a) -> int:
     from ground_station.reports.figures import scenario_marks, write_figures
+    from ground_station.reports.mcap import write_mcap
     from ground_station.reports.tables import indicator_table
     from ground_station.inprocess.runner import run
     from ground_station.scenario import load_scenario
@@ -90,6 +91,7 @@ def cmd_run(a) -> int:
     print(f"slung run: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     res = run(s, a.controller, a.seed, nav=a.nav, swing=a.swing, progress=True, params=_params(a))
     _write_run(res, out)
+    write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)  # Foxglove (reports/mcap.py)
     write_figures({a.controller: res.series.arrays()}, s.slots_ned_m, out, s.name, scenario_marks(s))
     print(indicator_table(s.name, {a.controller: res.indicators}))
     sim_t = res.indicators["t_m"]
@@ -162,6 +164,7 @@ def cmd_world(a) -> int:
 
 def cmd_sitl(a) -> int:
     from ground_station.reports.figures import scenario_marks, write_figures
+    from ground_station.reports.mcap import write_mcap
     from ground_station.reports.tables import indicator_table
     from ground_station.scenario import load_scenario
     from ground_station.sitl.launcher import run_sitl
@@ -176,6 +179,7 @@ def cmd_sitl(a) -> int:
                    profile=a.profile, params=_params(a), signing=a.signing == "on",
                    signing_passphrase=a.signing_passphrase)
     _write_run(res, out)
+    write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)  # Foxglove (reports/mcap.py)
     ind = res.indicators
     # serve mode: the environment is the scenario's, the faults are the ground station's
     marks = tuple(m for m in scenario_marks(s) if not (a.serve and m.label.startswith("Agent")))

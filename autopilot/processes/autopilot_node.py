@@ -65,6 +65,7 @@ from autopilot.protocols.param_server import ParamServer  # noqa: E402
 from autopilot.params import parse_assignments  # noqa: E402
 from autopilot.control.vehicle import VehicleAutopilot, position_hold_setpoint, vehicle_options  # noqa: E402
 from autopilot.links.zenoh_link import AHEAD_USEC, ZenohLink, declare_alive, wait_alive  # noqa: E402
+from autopilot.processes.flight_log import open_flight_log  # noqa: E402
 
 SENSOR_ID = hil.SENSOR.id
 # phases of the loop, timed per HIL step: waiting for (and parsing) the simulator's messages,
@@ -260,6 +261,8 @@ class Node:
         self.steps = 0
         self.phase_s = [0.0, 0.0, 0.0, 0.0]  # s of wall time: PHASES (logged at the end)
         self.trace = StepTrace.from_env(f"autopilot{self.agent}")  # benchmarks/trace_sitl.py (off by default)
+        self.last_setpoint = None  # the formation Setpoint applied last (the flight log's formation_setpoint)
+        self.flight_log = open_flight_log(self, a.ulog)  # --ulog: PX4 topics as ULog (flight_log.py)
 
     def log(self, text: str) -> None:
         print(f"{self.tag} {text}", file=sys.stderr, flush=True)
@@ -391,6 +394,8 @@ class Node:
         t3 = time.perf_counter()
         if formation:  # while the simulator integrates: what the lockstep does not wait for
             self._after_formation_step(t_us, t)
+            if self.flight_log is not None:
+                self.flight_log.step(self, t_us)
         t4 = time.perf_counter()
         if self.trace:  # start (HIL_SENSOR in), estimated, setpoint taken, replied, after-reply work done
             self.trace.add(k, t0, t1, t2, t3, t4)
@@ -425,6 +430,7 @@ class Node:
         if sp_stamp < 0:
             return  # step 0 with FORM_SP_DELAY 1: the vehicle flies its trim setpoint
         sp = self._wait_setpoint(sp_stamp)
+        self.last_setpoint = sp
         if sp is not None:
             self.had_setpoint = True
             if self.fallback:
@@ -564,7 +570,8 @@ class Node:
     def close(self) -> None:
         if self.steps:
             self.log(f"{self.steps} HIL steps; wall us per step: {self.phase_report()}")
-        for fn in (lambda: self.hil and self.hil.close(), self.gcs.close, self.zenoh.close):
+        for fn in (lambda: self.hil and self.hil.close(), self.gcs.close, self.zenoh.close,
+                   lambda: self.flight_log and self.flight_log.close()):
             try:
                 fn()
             except Exception as e:  # best effort at shutdown, but say what failed
@@ -606,6 +613,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", metavar="FILE", default=None,
                     help="MAVLink 2 signing key file (64 hex characters = 32 bytes; 'slung gcs keygen FILE' makes one): "
                          "sign what the GCS link sends, refuse unsigned commands and writes (default: signing off)")
+    ap.add_argument("--ulog", metavar="FILE", default=None,
+                    help="write the flight log (PX4 topics, parameters, STATUSTEXT) as ULog to FILE "
+                         "(autopilot/processes/flight_log.py; default: none)")
     return ap
 
 

@@ -185,10 +185,13 @@ class GroundStation:
         self._heartbeat = heartbeat
         self._last_hb_sent = -math.inf
         self.vehicles: dict[int, VehicleStatus] = {}
+        self.tlog = None  # a client.tlog.TlogWriter: every packet sent and every one taken, as QGC logs them
 
     # --- lifetime ---
     def close(self) -> None:
         self.sock.close()
+        if self.tlog is not None:
+            self.tlog.close()
 
     def __enter__(self):
         return self
@@ -212,6 +215,8 @@ class GroundStation:
         self._mav.seq = (self._mav.seq + 1) % 256
         try:
             self.sock.sendto(buf, self.address(sysid))
+            if self.tlog is not None:
+                self.tlog.write(buf)
         except OSError as e:
             raise GcsError(f"vehicle {sysid}: cannot send {msg.get_type()}: {e.strerror or e}") from None
 
@@ -227,6 +232,8 @@ class GroundStation:
         self._mav.seq = (self._mav.seq + 1) % 256
         try:
             self.sock.sendto(buf, (str(address[0]), int(address[1])))
+            if self.tlog is not None:
+                self.tlog.write(buf)
         except OSError as e:
             raise GcsError(f"announce to {address[0]}:{address[1]}: {e.strerror or e}") from None
 
@@ -276,6 +283,8 @@ class GroundStation:
                     continue
                 self._update(m, addr)
                 out.append(m)
+                if self.tlog is not None:
+                    self.tlog.write(m.get_msgbuf())
             ready, _, _ = select.select([self.sock], [], [], 0.0)
         return out
 

@@ -39,6 +39,7 @@ from autopilot.protocols.param_server import ParamServer
 from contract.ports import HOST, N_VEHICLES, Ports, sysid
 from ground_station.client.fly import start_scenario
 from ground_station.client.mavlink_client import GcsError, GroundStation
+from ground_station.client.tlog import TlogWriter
 from ground_station.missions.mission_build import default_home
 from ground_station.reports.timeseries import TimeSeries
 from ground_station.scenario import Scenario
@@ -202,6 +203,7 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
         if main_thread:  # a native library must not have taken Ctrl-C away from us
             signal.signal(signal.SIGINT, on_term)
         with GroundStation(port=ports.gcs, vehicle_port_base=ports.local(0), signing_key=run_trust.signing_key) as gcs:
+            gcs.tlog = TlogWriter(out / "logs" / "gcs.tlog")  # the link's MAVLink traffic (client/tlog.py)
             _wait_up(gcs, procs, rec)
             flight.startup_s = time.perf_counter() - wall0
             if progress:

@@ -6,7 +6,8 @@ FLUSH_ROWS rows or FLUSH_S of wall time, whichever comes first, and on ``close``
 SIGINT, SIGTERM): a stopped or killed simulator leaves a file of whole rows, at most FLUSH_S
 behind. SIGINT/SIGTERM are held back while a batch is written (no half-written batch, no batch
 written twice). Nothing is kept in memory beyond one batch: a session of any length has a flat
-footprint. ``rows_written`` and ``last_t_s`` go into simulator_summary.json, which the ground
+footprint. The same rows go to ``truth.ulg`` (``truth_ulog.py``) at the same flush points.
+``rows_written`` and ``last_t_s`` go into simulator_summary.json, which the ground
 station checks against the file before it computes anything from it
 (``ground_station/sitl/recording.py``).
 
@@ -38,6 +39,7 @@ from simulator.plant import layout
 from simulator.plant.atmosphere import isa
 from simulator.plant.dynamics import AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_THRUST
 from contract.frames import quat_to_euler
+from simulator.process.truth_ulog import TruthULog
 from contract.timing import DECIMATION  # plant steps per row: 500 Hz / 100 Hz
 from contract.truth_columns import IDEAL_POWER_GROUP, PAYLOAD_GROUPS, ROT as TRUTH_ROT, agent_groups, column_layout
 
@@ -171,7 +173,7 @@ class TruthLog:
         self.last_t_s = None  # s, stamp of the last row written
         self._flush_s, self._clock = flush_s, clock
         self._flushed_at = clock()
-        self._f = None
+        self._f = self._ulog = None
         self.path = None
         if out_dir is not None:
             out = Path(out_dir)
@@ -181,6 +183,7 @@ class TruthLog:
             self._f = open(self.path, "w")
             self._f.write(HEADER)
             self._f.flush()
+            self._ulog = TruthULog(out / "truth.ulg", SLICES)  # the same rows as ULog (truth_ulog.py)
 
     @property
     def n(self) -> int:
@@ -212,6 +215,8 @@ class TruthLog:
         try:  # the write and the count as one step: a signal waits until both are done
             self._f.write(text)
             self._f.flush()
+            self._ulog.write_rows(self._buf[:n])
+            self._ulog.flush()
             self.rows_written += n
             self.last_t_s = float(self._buf[n - 1, 0])
             self._row = 0
@@ -225,6 +230,7 @@ class TruthLog:
         finally:
             if self._f is not None and not self._f.closed:
                 self._f.close()
+                self._ulog.close()
 
 
 def write_columns(path: Path) -> None:

@@ -85,3 +85,25 @@ def test_the_ground_station_refuses_an_incomplete_truth_log(tmp_path):
     (tmp_path / "simulator_summary.json").unlink()
     with pytest.raises(IncompleteOutput, match="simulator_summary.json is missing"):
         check_truth(csv, t, 0)
+
+
+def test_truth_ulog_holds_the_same_rows(tmp_path):
+    """truth.ulg beside truth.csv: pyulog reads it; agent 2's ground-truth position (multi_id 1)
+    and the payload's swing equal the CSV's columns at the same stamps to float32 rounding
+    (ULog floats are 4-byte: relative 6e-8)."""
+    from pyulog import ULog
+    from simulator.process.truth_log import read_truth_csv
+    log = TruthLog(TRUTH, tmp_path, flush_rows=4, flush_s=1e9)
+    _fly(log, 10)
+    log.close()
+    csv = read_truth_csv(tmp_path / "truth.csv")
+    ulog = ULog(str(tmp_path / "truth.ulg"))
+    pos = next(d for d in ulog.data_list if d.name == "vehicle_local_position_groundtruth" and d.multi_id == 1)
+    pay = next(d for d in ulog.data_list if d.name == "payload_groundtruth")
+    assert list(pos.data["timestamp"]) == [round(t * 1e6) for t in csv["t"]]  # 10 rows, stamps in us
+    np.testing.assert_allclose(pos.data["x"], csv["r2_n"], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(pos.data["z"], csv["r2_d"], rtol=1e-6)
+    np.testing.assert_allclose(pay.data["swing_angle"], csv["swing"], rtol=1e-6, atol=1e-7)
+    assert {d.name for d in ulog.data_list} == {"vehicle_local_position_groundtruth", "vehicle_attitude_groundtruth",
+                                                "vehicle_angular_velocity_groundtruth", "rotor_groundtruth",
+                                                "payload_groundtruth"}
