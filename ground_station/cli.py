@@ -34,6 +34,11 @@ def _write_run(res, out: Path) -> None:
     (out / "events.txt").write_text("".join(f"{t:9.2f} s  {msg}\n" for t, msg in res.events))
 
 
+def _speed(text: str) -> float:
+    """``--speed X|max``: a sim/wall ratio (checked against the world file's range later); max is 0."""
+    return 0.0 if text == "max" else float(text)
+
+
 def _is_single(name: str) -> bool:
     from ground_station.scenario import resolve
     p = resolve(name)
@@ -135,7 +140,7 @@ def sitl_refusals(a) -> list[str]:
     if a.nav != "ekf" or a.swing != "estimator":
         out.append(f"--nav {a.nav} --swing {a.swing}: the SITL flies the vehicles' own estimates only "
                    "(the oracle modes are `slung run`'s, for comparison)")
-    if a.realtime and a.speed != 0.0:
+    if a.realtime and a.speed is not None:
         out.append(f"--realtime and --speed {a.speed:g}: give one (--realtime is --speed 1)")
     if a.signing == "off" and a.signing_passphrase:
         out.append("--signing off with --signing-passphrase: a passphrase signs; give one of them")
@@ -173,7 +178,7 @@ def cmd_sitl(a) -> int:
         raise ValueError("; ".join(refused))
     s = load_scenario(a.scenario)
     out = _out_dir(a.out, f"{s.name}-{a.controller}-sitl")
-    speed = 1.0 if a.realtime else a.speed
+    speed = 1.0 if a.realtime else (a.speed if a.speed is not None else (1.0 if a.serve else 0.0))
     print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     res = run_sitl(s, a.controller, a.seed, out, port_offset=a.port_offset, serve=a.serve, speed=speed,
                    profile=a.profile, params=_params(a), signing=a.signing == "on",
@@ -248,7 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_args(p)
     p.add_argument("--controller", choices=("baseline", "l1"), default="l1")
     p.add_argument("--serve", action="store_true", help="hold the start and wait for any ground station")
-    p.add_argument("--speed", type=float, default=0.0, help="sim/wall time ratio (0: as fast as possible)")
+    p.add_argument("--speed", type=_speed, default=None,
+                   help="sim/wall time ratio, or 'max' (= 0: as fast as possible); default: max, 1 with --serve "
+                        "(real time, as PX4 SITL)")
     p.add_argument("--realtime", action="store_true", help="same as --speed 1")
     p.add_argument("--port-offset", type=int, default=0,
                    help=f"add this to every default port ({ports.HIL_PORT_BASE}+i, {ports.GCS_PORT}, "

@@ -17,7 +17,7 @@ deterministic), or when neither arrives within
 publishes nothing and the autopilot holds position on its own (see ``autopilot/processes/autopilot_node.py``).
 Each fallback and each recovery is one log line. The setpoint of stamp t_k is applied by the
 autopilots from t_k + FORM_SP_DELAY x 10 ms (``autopilot/processes/autopilot_node.py``), so the node has the next
-period's inner-loop steps to compute it. ``--log FILE`` writes, at the end, the messages every
+period's inner-loop steps to compute it. ``--log FILE`` writes, as the run goes, the messages every
 step used and sent (``autopilot/protocols/message_log.py``; the SITL launcher builds its time series
 from them).
 
@@ -39,7 +39,7 @@ from autopilot.formation.core import FormationNodeCore
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
 from autopilot.params import parse_assignments
-from autopilot.protocols.message_log import write_record
+from autopilot.processes.record_stream import RecordStream
 from autopilot.protocols.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
 from contract.exit_codes import EXIT_OK
 from contract.ports import ZENOH_PORT_BASE
@@ -113,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
                          f"(default {NODE_SPIN_S * 1e6:g}; 0: nap at once)")
     ap.add_argument("--unmatched", choices=("dynamic", "static", "off"), default="dynamic")
     ap.add_argument("--log", type=Path, default=None,
-                    help="at the end, write the messages of every step to this file (formation_log.py format): "
+                    help="write the messages of every step, as the run goes, to this file (formation_log.py format): "
                          "the setpoint sent, and on node 1 the estimates and reference it used")
     ap.add_argument("--param", action="append", metavar="NAME=VALUE",
                     help="formation parameter (nominal.py: gains, FORM_MASS_FF, ...; repeatable); "
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     print(f"{tag} up: controller {a.controller}, namespace {a.namespace}", file=sys.stderr, flush=True)
-    record: list[bytes] | None = [] if a.log else None
+    record = RecordStream(a.log) if a.log else None  # written as the run goes (record_stream.py)
     trace = StepTrace.from_env(f"formation{a.agent}", DECIMATION)  # benchmarks/trace_sitl.py (off by default)
     stamp = 0
     share_missing = False
@@ -281,7 +281,7 @@ def main(argv=None) -> int:
             signal.signal(sig, signal.SIG_IGN)
         link.close()
         if record is not None:
-            write_record(a.log, record)
+            record.close()
         print(f"{tag} stopped at t = {stamp / 1e6:.2f} s" + (f"; {len(record)} messages in {a.log}" if record is not None
                                                               else ""), file=sys.stderr, flush=True)
     return EXIT_OK

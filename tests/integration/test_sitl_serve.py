@@ -47,7 +47,7 @@ def served(tmp_path_factory):
     folder = tmp_path_factory.mktemp("serve")
     # unsigned: this module walks the protocols with a plain client; signing is tested against the
     # real links in test_gcs_link_hostile.py and end to end by every non-serve run (signing on)
-    run = SitlRun(Path("tc2"), folder / "serve", free_offset(), extra_cli=("--serve", "--signing", "off"))
+    run = SitlRun(Path("tc2"), folder / "serve", free_offset(), extra_cli=("--serve", "--speed", "max", "--signing", "off"))
     try:
         run.wait_for(r"serving: ground stations on udp", 90.0, where="stderr")
         yield run
