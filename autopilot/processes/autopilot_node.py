@@ -491,6 +491,8 @@ class Node:
         if self.mission is not None:
             r, v, jump, events = self.mission.update(t, position, self._agent2_position(t_us))
             for ev in events:
+                if self.flight_log is not None:
+                    self.flight_log.mission_event(t_us, ev)
                 if ev.kind == "payload_mass":
                     self.mission_payload_kg = ev.value
                     self.hil.send(mavlink.MAVLink_command_long_message(

@@ -26,7 +26,9 @@ to the simulator, so the lockstep does not wait for the log:
 
 The parameters (every served one, as float, PX4's type for non-integers) are in the header and
 changes are logged; every STATUSTEXT the vehicle sends is a logged string at its MAVLink
-severity (the same 0 EMERG .. 7 DEBUG scale as ULog's levels). Records are written whole; the
+severity (the same 0 EMERG .. 7 DEBUG scale as ULog's levels), and every mission event (item
+reached, timed out, finished, payload mass) is a logged INFO string "mission: item N: reached"
+at its step, from which the SITL writes the same events.txt lines as ``slung run``. Records are written whole; the
 file is flushed at most every FLUSH_S of wall time and on close.
 """
 from __future__ import annotations
@@ -85,6 +87,7 @@ TOPICS = {
 }
 FORMATION_FIELDS = TOPICS["formation_setpoint"]
 NAV_STATE = {"AUTO.MISSION": 3, "HOLD": 4}  # PX4 vehicle_status NAVIGATION_STATE_*
+MISSION_EVENT_PREFIX = "mission: "  # logged strings of mission events (the SITL's events.txt reads them)
 
 
 class FlightLog:
@@ -167,6 +170,17 @@ class FlightLog:
         """A STATUSTEXT as a logged string (MAVLink severity 0..7 = ULog level)."""
         level = ("EMERG", "ALERT", "CRIT", "ERR", "WARNING", "NOTICE", "INFO", "DEBUG")[min(max(int(severity), 0), 7)]
         self._w.log(level, int(t_us), text)
+
+    def mission_event(self, t_us: int, ev) -> None:
+        """A mission event (``MissionExecutor.update``'s) as a logged INFO string, worded as
+        ``slung run``'s events.txt words it (MISSION_EVENT_PREFIX, then "item N: reached" ...)."""
+        if ev.kind == "payload_mass":
+            text = f"item {ev.seq}: payload mass {ev.value:.0f} kg"
+        elif ev.kind in ("reached", "timeout", "finished"):
+            text = f"item {ev.seq}: {ev.kind}"
+        else:
+            return
+        self._w.log("INFO", int(t_us), MISSION_EVENT_PREFIX + text)
 
     def param(self, name: str, value: float) -> None:
         """A parameter changed in flight."""

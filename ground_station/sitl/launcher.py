@@ -44,7 +44,7 @@ from ground_station.missions.mission_build import default_home
 from ground_station.reports.timeseries import TimeSeries
 from ground_station.scenario import Scenario
 from ground_station.sitl import trust
-from ground_station.sitl.recording import Recorder, series_from_logs, write_setpoints
+from ground_station.sitl.recording import Recorder, mission_events, series_from_logs, write_setpoints
 from ground_station.sitl.reporting import cut_at, fault_event, mission_end_s, sitl_indicators
 from ground_station.sitl.supervision import (Processes, SitlError, SitlInterrupted, busy_ports, describe_exit,
                                              extra_args, outcome, start_children)
@@ -161,7 +161,8 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
         mission_end = mission_end_s(rec.data["reference"])  # t_m and the series end there, as in slung run
         cut_at(ts, mission_end)
     ind = sitl_indicators(s, controller, seed, ts, mission_end, serve, flight.startup_s, sim_summary)
-    return SitlResult(ind, ts, flight.events or [], time.perf_counter() - wall0, flight.startup_s)
+    events = sorted((flight.events or []) + mission_events(out / "logs" / "autopilot1.ulg"), key=lambda e: e[0])
+    return SitlResult(ind, ts, events, time.perf_counter() - wall0, flight.startup_s)
 
 
 def _simulator_summary(out: Path, serve: bool, finished_at: float | None, duration_s: float | None,

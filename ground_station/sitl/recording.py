@@ -105,6 +105,18 @@ def write_setpoints(path: Path, rec: Recorder) -> int:
     return len(rows)
 
 
+def mission_events(ulog_path: Path) -> list:
+    """[(t [s], text)] of the mission events autopilot 1 logged (``flight_log.mission_event``),
+    in ``slung run``'s words ("item 3: reached"); [] without the log."""
+    from pyulog import ULog
+    from autopilot.processes.flight_log import MISSION_EVENT_PREFIX
+    if not ulog_path.exists():
+        return []
+    log = ULog(str(ulog_path), message_name_filter_list=[])
+    return [(m.timestamp * 1e-6, m.message[len(MISSION_EVENT_PREFIX):]) for m in log.logged_messages
+            if m.message.startswith(MISSION_EVENT_PREFIX)]
+
+
 class IncompleteOutput(SitlError):
     """An output of the run is missing or shorter than its writer says: nothing is computed from it."""
 

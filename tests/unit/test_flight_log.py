@@ -38,3 +38,18 @@ def test_statustext_and_parameters_reach_the_ulog(tmp_path):
     assert u.initial_parameters == {"FORM_SP_DELAY": 1.0, "MPC_USE_HTE": 0.0}
     assert [(t, name, v) for t, name, v in u.changed_parameters] == [(0, "MPC_USE_HTE", 1.0)]
     assert set(u.message_formats) == set(TOPICS) and u.msg_info_dict["sys_name"] == "slung"
+
+
+def test_mission_events_become_slung_runs_event_lines(tmp_path):
+    """A reached waypoint and a payload-mass item logged by the flight log are read back by the
+    SITL's recording as ``slung run``'s events.txt words them (runner.py: "item N: reached",
+    "item N: payload mass M kg"), at their step's time."""
+    from types import SimpleNamespace
+    from ground_station.sitl.recording import mission_events
+    log = FlightLog(tmp_path / "autopilot1.ulg", 1, {}, (45.5, 9.1, 122.0), 8000.0)
+    log.mission_event(12_340_000, SimpleNamespace(kind="reached", seq=2, value=0.0))
+    log.mission_event(20_000_000, SimpleNamespace(kind="payload_mass", seq=3, value=150.0))
+    log.mission_event(21_000_000, SimpleNamespace(kind="current", seq=4, value=0.0))  # not an event line
+    log.close()
+    assert mission_events(tmp_path / "autopilot1.ulg") == [(12.34, "item 2: reached"),
+                                                           (20.0, "item 3: payload mass 150 kg")]

@@ -1,0 +1,72 @@
+"""A long accelerated serve session stopped by SIGINT (issues 12 and 14): every child is gone
+within 2 s of the signal, the launcher ends 0, and every output is complete: the truth log has
+every row the simulator's summary counts, each ULog reads to the end, the formation logs and
+the indicators cover the session. The simulator's memory stays flat while it serves."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.integration.conftest import SitlRun, free_offset, pid_alive
+
+pytestmark = pytest.mark.integration
+
+SERVE_WALL_S = 45.0  # s of wall time served at --speed max (~2-4x real time on this 2-core machine)
+STOP_S = 2.0  # s from SIGINT until every child has ended (issue 14)
+RSS_GROWTH_MB = 10.0  # MB the simulator's resident memory may grow between 10 s and the end of serving
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path):
+    from pyulog import ULog
+    from autopilot.protocols.message_log import read_record
+    run = SitlRun(Path("tc1"), tmp_path / "serve", free_offset(), extra_cli=("--serve", "--speed", "max"))
+    try:
+        run.wait_for(r"serving: ground stations on udp", 120.0, where="stderr")
+        pids = run.pids()
+        time.sleep(10.0)
+        rss_early = _rss_mb(pids["simulator"])
+        time.sleep(SERVE_WALL_S - 10.0)
+        rss_late = _rss_mb(pids["simulator"])
+        t_sig = time.monotonic()
+        os.killpg(run.pgid, signal.SIGINT)
+        while any(pid_alive(p) for p in pids.values()) and time.monotonic() - t_sig < 15.0:
+            time.sleep(0.02)
+        stop_s = time.monotonic() - t_sig
+        assert run.wait(120.0) == 0, run.stderr()[-3000:]
+        run.assert_clean()
+    finally:
+        run.kill_all()
+    out = run.out
+    summary = json.loads((out / "sim" / "simulator_summary.json").read_text())
+    sim_s = summary["sim_time_s"]
+    print(f"\nserved {sim_s:.1f} s simulated in {SERVE_WALL_S:.0f} s wall; children stopped {stop_s:.2f} s after "
+          f"SIGINT; simulator RSS {rss_early:.1f} -> {rss_late:.1f} MB")
+    assert stop_s < STOP_S
+    assert rss_late - rss_early < RSS_GROWTH_MB
+    assert sim_s > SERVE_WALL_S  # accelerated: more simulated than wall time
+    rows = (out / "sim" / "truth.csv").read_text().count("\n") - 1
+    assert rows == summary["truth_rows"] and summary["outputs_incomplete"] == []
+    assert summary["truth_last_t_s"] == pytest.approx(sim_s, abs=0.011)  # the last row: within one period
+    for name in ("logs/autopilot1.ulg", "logs/autopilot2.ulg", "sim/truth.ulg"):
+        log = ULog(str(out / name))
+        last = max(int(d.data["timestamp"][-1]) for d in log.data_list)
+        assert abs(last * 1e-6 - sim_s) < 0.05, (name, last, sim_s)  # read to the end of the session
+    msgs = read_record(out / "logs" / "formation2.msgs")
+    assert abs(msgs[-1].time_usec * 1e-6 - sim_s) < 0.05
+    ts = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    assert len(ts) == rows
+    ind = json.loads((out / "indicators.json").read_text())
+    assert ind["t_m"] == pytest.approx(sim_s, abs=0.05)
