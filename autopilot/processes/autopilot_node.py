@@ -47,7 +47,7 @@ import time
 import numpy as np
 
 from contract import hil, ports  # noqa: E402  (contract.hil sets MAVLINK20 before pymavlink loads)
-from contract.exit_codes import EXIT_LINK_LOST, EXIT_OK  # noqa: E402
+from contract.exit_codes import EXIT_LINK_LOST, EXIT_OK, exit_now  # noqa: E402
 from contract.hil import GPS_FIELDS, SENSOR_FIELDS, Framer, gps_fields, mavlink, sensor_fields  # noqa: E402
 from contract.step_trace import StepTrace  # noqa: E402
 from contract.signing import SigningKeyError, read_key_file  # noqa: E402
@@ -649,4 +649,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())  # outputs closed: no slow interpreter teardown

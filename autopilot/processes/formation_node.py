@@ -41,7 +41,7 @@ from autopilot.protocols.param_server import ParamServer
 from autopilot.params import parse_assignments
 from autopilot.processes.record_stream import RecordStream
 from autopilot.protocols.messages import MODE_BASELINE, MODE_L1, Estimate, L1Share, Reference, Setpoint
-from contract.exit_codes import EXIT_OK
+from contract.exit_codes import EXIT_OK, exit_now
 from contract.ports import ZENOH_PORT_BASE
 from contract.step_trace import StepTrace
 from contract.timing import DECIMATION, PERIOD_USEC, STEP_USEC
@@ -288,4 +288,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())  # outputs closed: no slow interpreter teardown

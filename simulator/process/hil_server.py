@@ -67,7 +67,7 @@ from pathlib import Path
 import numpy as np
 
 from contract import hil
-from contract.exit_codes import EXIT_INTERNAL, EXIT_LINK_LOST, EXIT_OK, EXIT_PLANT, EXIT_START, EXIT_USAGE
+from contract.exit_codes import EXIT_INTERNAL, EXIT_LINK_LOST, EXIT_OK, EXIT_PLANT, EXIT_START, EXIT_USAGE, exit_now
 from contract.ports import HIL_PORT_BASE
 from contract.hil import (FAILURE_OFF, FAILURE_OK, FAILURE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR, LOCKSTEP, MASS_MAX_KG,
                           MASS_MIN_KG, SIM_COMPONENT, mavlink)
@@ -589,4 +589,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())  # outputs closed: no slow interpreter teardown
