@@ -78,6 +78,7 @@ from simulator.process.hil_codec import encode_hil_gps, encode_hil_sensor_pair
 from simulator.process.hil_gate import PortGate
 from simulator.process.hil_link import MAX_BAD_DATA_LINES, STALL_S, Link, Reply, RunEnd, controls_to_speeds, log
 from simulator.process.truth_log import TruthLog
+from contract.foxglove_scene import LIVE_PORT_ENV
 from simulator.plant.world import World
 from simulator.plant.world_config import (WorldConfig, WorldConfigError, build_world, load_world_config,
                                     parse_world_config, world_truth)
@@ -95,12 +96,13 @@ class HilServer:
     """The lockstep loop around one World: ``listen``, ``accept``, ``wait_ready``, ``run``."""
 
     def __init__(self, cfg: WorldConfig, out_dir: Path | None, gate: bool = True, spin_s: float = SPIN_S,
-                 token: str | None = None):
+                 token: str | None = None, live_port: int | None = None):
         self.cfg, self.out_dir, self.gate = cfg, out_dir, gate
         self.token = token  # contract.hil handshake token (None: the first connection is served)
         self.port_gates: list[PortGate] = []
         self.spin_s = spin_s  # s of polling before sleeping on a reply (0: sleep at once)
-        self.world = self.truth_log = None
+        self.world = self.truth_log = self.live = None
+        self.live_port = live_port
         self.links: list[Link] = []
         self.listeners: list[socket.socket] = []
         self.events: list[dict] = []
@@ -129,7 +131,8 @@ class HilServer:
         t0 = time.perf_counter()
         self.world, trim = build_world(self.cfg)
         self.plant = self.world.plant
-        self.truth_log = TruthLog(self.plant.truth, self.out_dir)  # streamed from the first row
+        self.live = live_view(self.live_port)  # --live-port: Foxglove view of the truth (live_view.py)
+        self.truth_log = TruthLog(self.plant.truth, self.out_dir, live=self.live)  # streamed from the first row
         # compile (or load from cache) the numba cores before the lockstep loop: a scratch copy
         scratch = World(self.plant.truth, trim.state, trim.rotor_cmd, seed=0)
         scratch.sense()
@@ -494,7 +497,20 @@ class HilServer:
                 self.truth_log.close()
             except OSError as e:
                 incomplete.append(f"truth.csv ({self.truth_log.rows_written} rows written): {e}")
+        if self.live is not None:
+            self.live.close()
         return incomplete
+
+
+def live_view(port: int | None):
+    """The live view on ``port`` (None or 0: none; ``live_view.LiveView``), logged."""
+    if not port:
+        return None
+    from simulator.process.live_view import LiveView
+    from simulator.process.truth_log import SLICES
+    view = LiveView(port, SLICES)
+    log(f"live view: Foxglove WebSocket on ws://127.0.0.1:{view.port}")
+    return view
 
 
 def _on_signal(signum, _frame):
@@ -520,6 +536,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="us to poll for the replies (yielding the CPU) before sleeping; 0: sleep at once "
                          f"(default {SPIN_S * 1e6:g})")
     ap.add_argument("--start-timeout", type=float, help="s, longest wait for connections and ready heartbeats")
+    ap.add_argument("--live-port", type=int, default=None,
+                    help="serve a Foxglove live view of the truth on ws://127.0.0.1:PORT (live_view.py; default: "
+                         f"the environment variable {LIVE_PORT_ENV}, else none)")
     ap.add_argument("--hil-token", metavar="HEX",
                     help=f"per-run token ({hil.TOKEN_HEX_MIN}..{hil.TOKEN_HEX_MAX} hex digits): serve only autopilots "
                          "whose first frame is AUTH_KEY with it (contract.hil); default: the environment variable "
@@ -568,7 +587,9 @@ def main(argv=None) -> int:
     except hil.TokenError as e:
         log(f"FAILED: {e}")
         return EXIT_USAGE
-    server = HilServer(cfg, args.out, gate=not args.no_gate, spin_s=args.spin_us * 1e-6, token=token)
+    live_port = args.live_port if args.live_port is not None else int(os.environ.get(LIVE_PORT_ENV, "0") or 0)
+    server = HilServer(cfg, args.out, gate=not args.no_gate, spin_s=args.spin_us * 1e-6, token=token,
+                       live_port=live_port)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_signal)
     try:

@@ -164,7 +164,9 @@ class TruthLog:
     docstring); without ``out_dir`` the rows are only counted (the numba warm-up)."""
 
     def __init__(self, truth, out_dir=None, flush_rows: int = FLUSH_ROWS, flush_s: float = FLUSH_S,
-                 clock=time.monotonic):
+                 clock=time.monotonic, live=None):
+        """``live``: an object whose ``row(row)`` sees every row as it is recorded (the live view)."""
+        self.live = live
         self.radius = truth.rotor_radius
         self.home_alt = truth.home_alt_m
         self._buf = np.full((flush_rows, N_COLUMNS), np.nan)
@@ -195,6 +197,8 @@ class TruthLog:
         rotor_cmd: (2, 8) rad/s, the commands the plant holds over this step."""
         fill_row(self._buf[self._row], float(t), float(k), plant.x, plant.aux, rotor_cmd,
                  plant.health, float(plant.payload_mass), self.home_alt, self.radius)
+        if self.live is not None:
+            self.live.row(self._buf[self._row])
         self._row += 1
         if self._row == len(self._buf) or self._clock() - self._flushed_at >= self._flush_s:
             self.flush()
