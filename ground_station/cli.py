@@ -140,6 +140,8 @@ def sitl_refusals(a) -> list[str]:
     if a.nav != "ekf" or a.swing != "estimator":
         out.append(f"--nav {a.nav} --swing {a.swing}: the SITL flies the vehicles' own estimates only "
                    "(the oracle modes are `slung run`'s, for comparison)")
+    if a.live_port is not None and not (a.live and 1 <= a.live_port <= 65535):
+        out.append(f"--live-port {a.live_port}: a port 1..65535, with --live")
     if a.realtime and a.speed is not None:
         out.append(f"--realtime and --speed {a.speed:g}: give one (--realtime is --speed 1)")
     if a.signing == "off" and a.signing_passphrase:
@@ -178,6 +180,12 @@ def cmd_sitl(a) -> int:
         raise ValueError("; ".join(refused))
     s = load_scenario(a.scenario)
     out = _out_dir(a.out, f"{s.name}-{a.controller}-sitl")
+    if a.live:  # the simulator reads it (simulator/process/live_view.py); children inherit the environment
+        import os
+        from contract.foxglove_scene import DEFAULT_LIVE_PORT, LIVE_PORT_ENV
+        os.environ[LIVE_PORT_ENV] = str(a.live_port or DEFAULT_LIVE_PORT)
+        print(f"slung sitl: live view on ws://127.0.0.1:{os.environ[LIVE_PORT_ENV]} (Foxglove: Open connection)",
+              file=sys.stderr)
     speed = 1.0 if a.realtime else (a.speed if a.speed is not None else (1.0 if a.serve else 0.0))
     print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     res = run_sitl(s, a.controller, a.seed, out, port_offset=a.port_offset, serve=a.serve, speed=speed,
@@ -270,6 +278,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-passphrase", metavar="TEXT", default=None,
                    help="derive the signing key from this passphrase (as MAVProxy's 'signing setup' and "
                         "QGroundControl do) instead of a random one")
+    # live view (issue 14): the simulator serves a Foxglove WebSocket of the truth on loopback
+    p.add_argument("--live", action="store_true",
+                   help="serve a live Foxglove view (both vehicles, the payload, the cables) on ws://127.0.0.1:PORT")
+    p.add_argument("--live-port", type=int, default=None, metavar="PORT",
+                   help="port of the live view (default 8765, Foxglove's)")
     p.set_defaults(func=cmd_sitl)
     p = sub.add_parser("world", help="the simulator's world file of a scenario (for a simulator started by "
                                      "hand or in a container)")

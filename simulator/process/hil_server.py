@@ -508,7 +508,11 @@ def live_view(port: int | None):
         return None
     from simulator.process.live_view import LiveView
     from simulator.process.truth_log import SLICES
-    view = LiveView(port, SLICES)
+    try:
+        view = LiveView(port, SLICES)
+    except Exception as e:  # a view that cannot start never stops the run
+        log(f"live view not started on 127.0.0.1:{port}: {e}; running without it")
+        return None
     log(f"live view: Foxglove WebSocket on ws://127.0.0.1:{view.port}")
     return view
 

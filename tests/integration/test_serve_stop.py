@@ -1,12 +1,14 @@
 """A long accelerated serve session stopped by SIGINT (issues 12 and 14): every child is gone
 within 2 s of the signal, the launcher ends 0, and every output is complete: the truth log has
 every row the simulator's summary counts, each ULog reads to the end, the formation logs and
-the indicators cover the session. The simulator's memory stays flat while it serves."""
+the indicators cover the session. The simulator's memory stays flat while it serves, and its
+live Foxglove view (``--live``) answers a WebSocket client with the truth as it flies."""
 from __future__ import annotations
 
 import json
 import os
 import signal
+import socket
 import time
 from pathlib import Path
 
@@ -29,13 +31,40 @@ def _rss_mb(pid: int) -> float:
     return float("nan")
 
 
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _live_formation_stamp(port: int) -> float:
+    """Connect to the simulator's live view as Foxglove does, subscribe to /formation and return
+    the ``t`` [s] of the first message (the simulated time it shows)."""
+    from tests.unit.test_live_view import WsClient
+    client = WsClient(port)
+    channels = {}
+    while "/formation" not in channels:
+        op, data = client.recv()
+        if op == 1 and json.loads(data)["op"] == "advertise":
+            channels.update({c["topic"]: c["id"] for c in json.loads(data)["channels"]})
+    client.send_json({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channels["/formation"]}]})
+    while True:
+        op, data = client.recv()
+        if op == 2 and data[0] == 0x01:
+            client.s.close()
+            return json.loads(data[13:])["t"]
+
+
 def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path):
     from pyulog import ULog
     from autopilot.protocols.message_log import read_record
-    run = SitlRun(Path("tc1"), tmp_path / "serve", free_offset(), extra_cli=("--serve", "--speed", "max"))
+    live_port = _free_port()
+    run = SitlRun(Path("tc1"), tmp_path / "serve", free_offset(),
+                  extra_cli=("--serve", "--speed", "max", "--live", "--live-port", str(live_port)))
     try:
         run.wait_for(r"serving: ground stations on udp", 120.0, where="stderr")
         pids = run.pids()
+        live_t = _live_formation_stamp(live_port)  # s, the simulated time of a live /formation message
         time.sleep(10.0)
         rss_early = _rss_mb(pids["simulator"])
         time.sleep(SERVE_WALL_S - 10.0)
@@ -55,6 +84,7 @@ def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path
     print(f"\nserved {sim_s:.1f} s simulated in {SERVE_WALL_S:.0f} s wall; children stopped {stop_s:.2f} s after "
           f"SIGINT; simulator RSS {rss_early:.1f} -> {rss_late:.1f} MB")
     assert stop_s < STOP_S
+    assert 0.0 <= live_t <= sim_s  # the live view served the session's truth while it ran
     assert rss_late - rss_early < RSS_GROWTH_MB
     assert sim_s > SERVE_WALL_S  # accelerated: more simulated than wall time
     rows = (out / "sim" / "truth.csv").read_text().count("\n") - 1

@@ -1,7 +1,8 @@
 """The simulator's live view (simulator/process/live_view.py): a real Foxglove WebSocket server
 on 127.0.0.1, spoken to by a minimal client of the Foxglove WebSocket protocol v1 (the one the
-Foxglove app speaks: RFC 6455 frames, subprotocol foxglove.websocket.v1, JSON ops, binary
-messageData = op 0x01, u32 subscription id, u64 log time [ns], payload)."""
+Foxglove app speaks: RFC 6455 frames, subprotocol foxglove.websocket.v1 or foxglove.sdk.v1 (this
+SDK picks the latter), JSON ops, binary messageData = op 0x01, u32 subscription id, u64 log
+time [ns], payload)."""
 import base64
 import json
 import os
@@ -21,12 +22,12 @@ class WsClient:
         key = base64.b64encode(os.urandom(16)).decode()
         self.s.sendall((f"GET / HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
                         f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
-                        "Sec-WebSocket-Protocol: foxglove.websocket.v1\r\n\r\n").encode())
+                        "Sec-WebSocket-Protocol: foxglove.websocket.v1, foxglove.sdk.v1\r\n\r\n").encode())
         head = b""
         while b"\r\n\r\n" not in head:
             head += self.s.recv(1)
         assert head.startswith(b"HTTP/1.1 101"), head
-        assert b"foxglove.websocket.v1" in head
+        assert b"sec-websocket-protocol: foxglove.sdk.v1" in head.lower()  # the SDK picks its own of the two
 
     def _read(self, n: int) -> bytes:
         out = b""
@@ -94,7 +95,6 @@ def test_a_websocket_client_receives_the_channels_and_the_truth():
         msg = json.loads(data[13:])
         assert sub == 7 and t_ns == 0 and msg["t"] == 0.0
         assert msg["r1"] == pytest.approx(list(trim.state[0:3]), abs=1e-12)  # agent 1 at its trim position
-        assert msg["payload_mass"] == pytest.approx(TRUTH.payload_mass, rel=1e-12) if hasattr(TRUTH, "payload_mass") \
-            else msg["payload_mass"] > 0
+        assert msg["payload_mass"] == float(world.plant.payload_mass)  # the scenario's 100 kg, unchanged
     finally:
         view.close()
