@@ -78,6 +78,7 @@ class ULogWriter:
         self._f = f
         self._formats: dict[str, Format] = {}
         self._subs: list[Format] = []
+        self._records: list[struct.Struct] = []  # per msg_id: header, msg_id and fields in one struct
         self._data = False
         f.write(MAGIC + bytes((VERSION,)) + struct.pack("<Q", int(start_usec)))
         self._msg(b"B", bytes(16) + bytes(24))  # no compat/incompat flags, nothing appended
@@ -129,7 +130,9 @@ class ULogWriter:
         if name not in self._formats:
             raise ULogError(f"ULog subscribe {name!r}: no such format (known: {sorted(self._formats)})")
         msg_id = len(self._subs)
-        self._subs.append(self._formats[name])
+        fmt = self._formats[name]
+        self._subs.append(fmt)
+        self._records.append(struct.Struct("<HBH" + fmt.struct.format[1:]))
         self._data = True
         self._msg(b"A", struct.pack("<BH", multi_id, msg_id) + name.encode())
         return msg_id
@@ -137,12 +140,12 @@ class ULogWriter:
     def write(self, msg_id: int, values: Sequence) -> None:
         """One record of subscription ``msg_id``: the fields' values in order, arrays flattened
         (a ``char[n]`` field takes one bytes value), trailing ``_padding`` fields left out."""
-        fmt = self._subs[msg_id]
-        try:
-            body = fmt.struct.pack(*values)
+        rec = self._records[msg_id]
+        try:  # one pack: uint16 size, uint8 'D', uint16 msg_id, the fields
+            self._f.write(rec.pack(rec.size - 3, 0x44, msg_id, *values))
         except struct.error as e:
+            fmt = self._subs[msg_id]
             raise ULogError(f"ULog record of {fmt.name!r}: {e} ({fmt.n_values} values expected)") from None
-        self._msg(b"D", struct.pack("<H", msg_id) + body)
 
     def log(self, level: str, usec: int, text: str) -> None:
         """A logged string, ``level`` one of LEVELS (PX4's syslog levels)."""

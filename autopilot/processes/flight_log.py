@@ -126,19 +126,19 @@ class FlightLog:
         """One formation step's topics from the autopilot ``node`` (``autopilot_node.Node``)."""
         ap, est = node.ap, node.ap.estimator
         t = int(t_us)
-        pos, vel, q = est.position, est.velocity, est.quat
+        pos, vel, q = est.position.tolist(), est.velocity.tolist(), est.quat.tolist()  # floats: fast to pack
         ok = bool(est.initialised)
-        yaw = float(quat_to_euler(np.asarray(q, dtype=np.float64))[2]) if ok else NAN
+        yaw = float(quat_to_euler(est.quat)[2]) if ok else NAN
         self._write("vehicle_local_position", (t, t, ok, ok, ok, ok, *pos, *vel, yaw, True, True, *self.home))
         self._write("vehicle_attitude", (t, t, *q))
-        self._write("vehicle_angular_velocity", (t, t, *(ap._last_gyro - est.gyro_bias)))
-        self._write("sensor_combined", (t, *ap._last_gyro, 2000, 0, *ap._last_accel, 2000))
+        gyro = ap._last_gyro
+        self._write("vehicle_angular_velocity", (t, t, *(gyro - est.gyro_bias).tolist()))
+        self._write("sensor_combined", (t, *gyro.tolist(), 2000, 0, *ap._last_accel.tolist(), 2000))
         diag = ap.inner.diag
-        q_sp = diag[D_QSP:D_QSP + 4]
         thrust = (0.0, 0.0, -float(diag[D_THRUST]) / self.max_thrust)
-        e = quat_to_euler(np.asarray(q_sp, dtype=np.float64))
-        self._write("vehicle_attitude_setpoint", (t, *e, *q_sp, *thrust))
-        self._write("vehicle_rates_setpoint", (t, *diag[D_RATESP:D_RATESP + 3], *thrust))
+        e = quat_to_euler(diag[D_QSP:D_QSP + 4])  # (roll, pitch, yaw) floats
+        self._write("vehicle_attitude_setpoint", (t, *e, *diag[D_QSP:D_QSP + 4].tolist(), *thrust))
+        self._write("vehicle_rates_setpoint", (t, *diag[D_RATESP:D_RATESP + 3].tolist(), *thrust))
         self._controls[:N_MOTORS] = node.controls[:N_MOTORS].tolist()
         self._write("actuator_motors", (t, t, *self._controls))
         h = ap.hover_thrust_estimate()
@@ -157,10 +157,10 @@ class FlightLog:
         r, v = node.reference
         m = node.mission
         self._write("formation_setpoint", (
-            t, sp.time_usec if sp is not None else 0, *ap.a_sp,
-            *(sp.l1_accel if sp is not None else (0.0, 0.0, 0.0)),
-            *(sp.swing if sp is not None else (NAN, NAN)), sp.mode if sp is not None else 255, bool(node.fallback),
-            *r, *v, m.waypoint_index if m is not None else -1, bool(m is not None and m.finished)))
+            t, sp.time_usec if sp is not None else 0, *ap.a_sp.tolist(),
+            *(np.asarray(sp.l1_accel).tolist() if sp is not None else (0.0, 0.0, 0.0)),
+            *(np.asarray(sp.swing).tolist() if sp is not None else (NAN, NAN)), sp.mode if sp is not None else 255,
+            bool(node.fallback), *np.asarray(r).tolist(), *np.asarray(v).tolist(), m.waypoint_index if m is not None else -1, bool(m is not None and m.finished)))
         now = self._clock()
         if now - self._flushed >= FLUSH_S:
             self._f.flush()
