@@ -1,7 +1,7 @@
 """The simulator process: the plant behind one MAVLink HIL link per vehicle, in lockstep.
 
     python -m simulator.process.hil_server --config world.json [--out DIR] [--no-gate] [--speed X]
-                                           [--hil-token HEX]
+                                           [--hil-token HEX] [--live-port PORT]
 
 Links (PX4 SITL conventions, /work/shared sitl design): the simulator listens on TCP
 host:port_i (default 127.0.0.1:4560 + i) for vehicle i = 0, 1 and serves one autopilot on
@@ -48,8 +48,12 @@ Exit status (``contract/exit_codes.py``): 0 duration reached or signal; 1 intern
 3 start failed (port in use, no connection or no ready heartbeat within start_timeout_s);
 4 link lost (no reply within link_timeout_s, link closed); 5 plant state non-finite. The reason
 is the last log line and, with ``--out``, in simulator_summary.json (steps, wall and CPU time,
-real-time factor, reason, accepted events, dropped input, refused connections) beside truth.csv and
-truth_columns.txt. Log: one line per notable event on stderr, prefix ``[simulator]``.
+real-time factor, reason, accepted events, dropped input, refused connections, the truth rows written
+and their last stamp, the outputs that could not be completed) beside truth.csv, truth.ulg and
+truth_columns.txt, which are streamed as the run goes (``truth_log.py``): a stop only flushes the
+last batch, and an output that cannot be completed turns exit 0 into 1 with its name in the reason.
+``--live-port`` (or SLUNG_LIVE_PORT) serves a Foxglove live view of the truth on 127.0.0.1
+(``live_view.py``). Log: one line per notable event on stderr, prefix ``[simulator]``.
 """
 from __future__ import annotations
 
@@ -488,7 +492,6 @@ class HilServer:
             f"{wall:.2f} s wall{rtf}); exit {code}")
         return code
 
-
     def _close_outputs(self) -> list[str]:
         """Complete every streamed output; returns the ones that could not be, with the reason."""
         incomplete = []
@@ -498,7 +501,10 @@ class HilServer:
             except OSError as e:
                 incomplete.append(f"truth.csv ({self.truth_log.rows_written} rows written): {e}")
         if self.live is not None:
-            self.live.close()
+            try:
+                self.live.close()
+            except Exception as e:  # the view is no output: say so and go on
+                log(f"live view: close failed: {e}")
         return incomplete
 
 
