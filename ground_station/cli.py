@@ -83,7 +83,6 @@ def cmd_run_single(a) -> int:
 
 def cmd_run(a) -> int:
     from ground_station.reports.figures import scenario_marks, write_figures
-    from ground_station.reports.mcap import write_mcap
     from ground_station.reports.tables import indicator_table
     from ground_station.inprocess.runner import run
     from ground_station.scenario import load_scenario
@@ -96,7 +95,6 @@ def cmd_run(a) -> int:
     print(f"slung run: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     res = run(s, a.controller, a.seed, nav=a.nav, swing=a.swing, progress=True, params=_params(a))
     _write_run(res, out)
-    write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)  # Foxglove (reports/mcap.py)
     write_figures({a.controller: res.series.arrays()}, s.slots_ned_m, out, s.name, scenario_marks(s))
     print(indicator_table(s.name, {a.controller: res.indicators}))
     sim_t = res.indicators["t_m"]
@@ -192,7 +190,8 @@ def cmd_sitl(a) -> int:
                    profile=a.profile, params=_params(a), signing=a.signing == "on",
                    signing_passphrase=a.signing_passphrase)
     _write_run(res, out)
-    write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)  # Foxglove (reports/mcap.py)
+    if a.mcap:  # Foxglove (reports/mcap.py): ~0.6 ms per row, so only when asked
+        write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)
     ind = res.indicators
     # serve mode: the environment is the scenario's, the faults are the ground station's
     marks = tuple(m for m in scenario_marks(s) if not (a.serve and m.label.startswith("Agent")))
@@ -278,11 +277,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-passphrase", metavar="TEXT", default=None,
                    help="derive the signing key from this passphrase (as MAVProxy's 'signing setup' and "
                         "QGroundControl do) instead of a random one")
-    # live view (issue 14): the simulator serves a Foxglove WebSocket of the truth on loopback
+    # Foxglove (issue 14): a live view served by the simulator on loopback, and the run as MCAP
     p.add_argument("--live", action="store_true",
                    help="serve a live Foxglove view (both vehicles, the payload, the cables) on ws://127.0.0.1:PORT")
     p.add_argument("--live-port", type=int, default=None, metavar="PORT",
                    help="port of the live view (default 8765, Foxglove's)")
+    p.add_argument("--mcap", action="store_true",
+                   help="also write OUT/run.mcap (the same scene and the time series, for Foxglove)")
     p.set_defaults(func=cmd_sitl)
     p = sub.add_parser("world", help="the simulator's world file of a scenario (for a simulator started by "
                                      "hand or in a container)")
