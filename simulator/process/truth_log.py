@@ -232,9 +232,12 @@ class TruthLog:
         try:
             self.flush()
         finally:
-            if self._f is not None and not self._f.closed:
-                self._f.close()
-                self._ulog.close()
+            if self._f is not None:
+                try:
+                    if not self._f.closed:
+                        self._f.close()
+                finally:  # the ULog is closed even when the CSV's last write failed
+                    self._ulog.close()
 
 
 def write_columns(path: Path) -> None:

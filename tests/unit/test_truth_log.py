@@ -107,3 +107,24 @@ def test_truth_ulog_holds_the_same_rows(tmp_path):
     assert {d.name for d in ulog.data_list} == {"vehicle_local_position_groundtruth", "vehicle_attitude_groundtruth",
                                                 "vehicle_angular_velocity_groundtruth", "rotor_groundtruth",
                                                 "payload_groundtruth"}
+
+
+def test_an_output_that_cannot_be_completed_fails_the_stop_naming_it(tmp_path):
+    """The disk refuses the last batch (the file swapped for /dev/full: ENOSPC on write): the
+    simulator's stop turns exit 0 into 1, names truth.csv and the rows it did write in the
+    reason and in simulator_summary.json, and the ground station's check refuses the series."""
+    from simulator.plant.world_config import WorldConfig
+    from simulator.process.hil_server import HilServer
+    cfg = WorldConfig(start_positions_ned_m=((0.0, 5.0, -20.0), (0.0, -5.0, -20.0)))
+    server = HilServer(cfg, tmp_path / "sim")
+    server.truth_log = log = TruthLog(TRUTH, tmp_path / "sim", flush_rows=1000, flush_s=1e9)
+    _fly(log, 3)
+    log._f.close()
+    log._f = open("/dev/full", "w")  # the disk is full from now on
+    code = server.finish(0, "duration 1 s reached")
+    summary = json.loads((tmp_path / "sim" / "simulator_summary.json").read_text())
+    assert code == 1 and summary["exit_code"] == 1
+    assert summary["outputs_incomplete"][0].startswith("truth.csv (0 rows written): ")
+    assert "No space left on device" in summary["reason"]
+    with pytest.raises(IncompleteOutput, match="could not complete truth.csv"):
+        check_truth(tmp_path / "sim" / "truth.csv", np.zeros((0, 1)), 0)
