@@ -34,6 +34,11 @@ def _write_run(res, out: Path) -> None:
     (out / "events.txt").write_text("".join(f"{t:9.2f} s  {msg}\n" for t, msg in res.events))
 
 
+def _speed(text: str) -> float:
+    """``--speed X|max``: a sim/wall ratio (checked against the world file's range later); max is 0."""
+    return 0.0 if text == "max" else float(text)
+
+
 def _is_single(name: str) -> bool:
     from ground_station.scenario import resolve
     p = resolve(name)
@@ -131,7 +136,9 @@ def sitl_refusals(a) -> list[str]:
     if a.nav != "ekf" or a.swing != "estimator":
         out.append(f"--nav {a.nav} --swing {a.swing}: the SITL flies the vehicles' own estimates only "
                    "(the oracle modes are `slung run`'s, for comparison)")
-    if a.realtime and a.speed != 0.0:
+    if a.live_port is not None and not (a.live and 1 <= a.live_port <= 65535):
+        out.append(f"--live-port {a.live_port}: a port 1..65535, with --live")
+    if a.realtime and a.speed is not None:
         out.append(f"--realtime and --speed {a.speed:g}: give one (--realtime is --speed 1)")
     if a.signing == "off" and a.signing_passphrase:
         out.append("--signing off with --signing-passphrase: a passphrase signs; give one of them")
@@ -160,6 +167,7 @@ def cmd_world(a) -> int:
 
 def cmd_sitl(a) -> int:
     from ground_station.reports.figures import scenario_marks, write_figures
+    from ground_station.reports.mcap import write_mcap
     from ground_station.reports.tables import indicator_table
     from ground_station.scenario import load_scenario
     from ground_station.sitl.launcher import run_sitl
@@ -168,12 +176,20 @@ def cmd_sitl(a) -> int:
         raise ValueError("; ".join(refused))
     s = load_scenario(a.scenario)
     out = _out_dir(a.out, f"{s.name}-{a.controller}-sitl")
-    speed = 1.0 if a.realtime else a.speed
+    if a.live:  # the simulator reads it (simulator/process/live_view.py); children inherit the environment
+        import os
+        from contract.foxglove_scene import DEFAULT_LIVE_PORT, LIVE_PORT_ENV
+        os.environ[LIVE_PORT_ENV] = str(a.live_port or DEFAULT_LIVE_PORT)
+        print(f"slung sitl: live view on ws://127.0.0.1:{os.environ[LIVE_PORT_ENV]} (Foxglove: Open connection)",
+              file=sys.stderr)
+    speed = 1.0 if a.realtime else (a.speed if a.speed is not None else (1.0 if a.serve else 0.0))
     print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     res = run_sitl(s, a.controller, a.seed, out, port_offset=a.port_offset, serve=a.serve, speed=speed,
                    profile=a.profile, params=_params(a), signing=a.signing == "on",
                    signing_passphrase=a.signing_passphrase)
     _write_run(res, out)
+    if a.mcap:  # Foxglove (reports/mcap.py): ~0.6 ms per row, so only when asked
+        write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)
     ind = res.indicators
     # serve mode: the environment is the scenario's, the faults are the ground station's
     marks = tuple(m for m in scenario_marks(s) if not (a.serve and m.label.startswith("Agent")))
@@ -242,7 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     scenario_args(p)
     p.add_argument("--controller", choices=("baseline", "l1"), default="l1")
     p.add_argument("--serve", action="store_true", help="hold the start and wait for any ground station")
-    p.add_argument("--speed", type=float, default=0.0, help="sim/wall time ratio (0: as fast as possible)")
+    p.add_argument("--speed", type=_speed, default=None,
+                   help="sim/wall time ratio, or 'max' (= 0: as fast as possible); default: max, 1 with --serve "
+                        "(real time, as PX4 SITL)")
     p.add_argument("--realtime", action="store_true", help="same as --speed 1")
     p.add_argument("--port-offset", type=int, default=0,
                    help=f"add this to every default port ({ports.HIL_PORT_BASE}+i, {ports.GCS_PORT}, "
@@ -257,6 +275,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--signing-passphrase", metavar="TEXT", default=None,
                    help="derive the signing key from this passphrase (as MAVProxy's 'signing setup' and "
                         "QGroundControl do) instead of a random one")
+    # Foxglove (issue 14): a live view served by the simulator on loopback, and the run as MCAP
+    p.add_argument("--live", action="store_true",
+                   help="serve a live Foxglove view (both vehicles, the payload, the cables) on ws://127.0.0.1:PORT")
+    p.add_argument("--live-port", type=int, default=None, metavar="PORT",
+                   help="port of the live view (default 8765, Foxglove's)")
+    p.add_argument("--mcap", action="store_true",
+                   help="also write OUT/run.mcap (the same scene and the time series, for Foxglove)")
     p.set_defaults(func=cmd_sitl)
     p = sub.add_parser("world", help="the simulator's world file of a scenario (for a simulator started by "
                                      "hand or in a container)")

@@ -54,7 +54,7 @@ import time
 import numpy as np
 
 from contract import hil, ports  # noqa: E402  (contract.hil sets MAVLINK20 before pymavlink loads)
-from contract.exit_codes import EXIT_LINK_LOST, EXIT_OK  # noqa: E402
+from contract.exit_codes import EXIT_LINK_LOST, EXIT_OK, exit_now  # noqa: E402
 from contract.hil import GPS_FIELDS, SENSOR_FIELDS, Framer, gps_fields, mavlink, sensor_fields  # noqa: E402
 from contract.step_trace import StepTrace  # noqa: E402
 from contract.signing import SigningKeyError, read_key_file  # noqa: E402
@@ -75,6 +75,7 @@ from autopilot.params import parse_assignments  # noqa: E402
 from autopilot.control.vehicle import VehicleAutopilot, vehicle_options  # noqa: E402
 from autopilot.formation.fallback import SetpointFollower  # noqa: E402
 from autopilot.links.zenoh_link import AHEAD_USEC, ZenohLink, declare_alive, wait_alive  # noqa: E402
+from autopilot.processes.flight_log import open_flight_log  # noqa: E402
 
 SENSOR_ID = hil.SENSOR.id
 # phases of the loop, timed per HIL step: waiting for (and parsing) the simulator's messages,
@@ -276,6 +277,8 @@ class Node:
         self.steps = 0
         self.phase_s = [0.0, 0.0, 0.0, 0.0]  # s of wall time: PHASES (logged at the end)
         self.trace = StepTrace.from_env(f"autopilot{self.agent}")  # benchmarks/trace_sitl.py (off by default)
+        self.last_setpoint = None  # the formation Setpoint applied last (the flight log's formation_setpoint)
+        self.flight_log = open_flight_log(self, a.ulog)  # --ulog: PX4 topics as ULog (flight_log.py)
 
     def log(self, text: str) -> None:
         print(f"{self.tag} {text}", file=sys.stderr, flush=True)
@@ -448,6 +451,8 @@ class Node:
         t3 = time.perf_counter()
         if formation:  # while the simulator integrates: what the lockstep does not wait for
             self._after_formation_step(t_us, t)
+            if self.flight_log is not None:
+                self.flight_log.step(self, t_us)
         t4 = time.perf_counter()
         if self.trace:  # start (HIL_SENSOR in), estimated, setpoint taken, replied, after-reply work done
             self.trace.add(k, t0, t1, t2, t3, t4)
@@ -484,6 +489,7 @@ class Node:
         if sp_stamp < 0:
             return  # step 0 with FORM_SP_DELAY 1: the vehicle flies its trim setpoint
         sp = self._wait_setpoint(sp_stamp)
+        self.last_setpoint = sp
         if sp is not None:
             self.had_setpoint = True
         elif not self.fallback:
@@ -539,6 +545,8 @@ class Node:
         if self.mission is not None:
             r, v, jump, events = self.mission.update(t, position, self._agent2_position(t_us))
             for ev in events:
+                if self.flight_log is not None:
+                    self.flight_log.mission_event(t_us, ev)
                 if ev.kind == "payload_mass":
                     self.mission_payload_kg = ev.value
                     self.hil.send(mavlink.MAVLink_command_long_message(
@@ -636,7 +644,8 @@ class Node:
     def close(self) -> None:
         if self.steps:
             self.log(f"{self.steps} HIL steps; wall us per step: {self.phase_report()}")
-        for fn in (lambda: self.hil and self.hil.close(), self.gcs.close, self.zenoh.close):
+        for fn in (lambda: self.hil and self.hil.close(), self.gcs.close, self.zenoh.close,
+                   lambda: self.flight_log and self.flight_log.close()):
             try:
                 fn()
             except Exception as e:  # best effort at shutdown, but say what failed
@@ -678,6 +687,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", metavar="FILE", default=None,
                     help="MAVLink 2 signing key file (64 hex characters = 32 bytes; 'slung gcs keygen FILE' makes one): "
                          "sign what the GCS link sends, refuse unsigned commands and writes (default: signing off)")
+    ap.add_argument("--ulog", metavar="FILE", default=None,
+                    help="write the flight log (PX4 topics, parameters, STATUSTEXT) as ULog to FILE "
+                         "(autopilot/processes/flight_log.py; default: none)")
     return ap
 
 
@@ -709,4 +721,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())  # outputs closed: no slow interpreter teardown

@@ -43,11 +43,12 @@ from autopilot.protocols.param_server import ParamServer
 from contract.ports import HOST, N_VEHICLES, Ports, sysid
 from ground_station.client.fly import start_scenario
 from ground_station.client.mavlink_client import GcsError, GroundStation
+from ground_station.client.tlog import TlogWriter
 from ground_station.missions.mission_build import default_home
 from ground_station.reports.timeseries import TimeSeries
 from ground_station.scenario import Scenario
 from ground_station.sitl import trust
-from ground_station.sitl.recording import Recorder, series_from_logs, write_setpoints
+from ground_station.sitl.recording import Recorder, mission_events, series_from_logs, write_setpoints
 from ground_station.sitl.reporting import cut_at, fault_event, mission_end_s, sitl_fallbacks, sitl_indicators
 from ground_station.sitl.supervision import (Processes, SitlError, SitlInterrupted, busy_ports, describe_exit,
                                              extra_args, outcome, start_children)
@@ -169,7 +170,8 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     fallback_ind, fallback_events = sitl_fallbacks(rec.data["setpoint"], controller == "l1", flight.lost,
                                                    mission_end)
     ind.update(fallback_ind)
-    events = sorted((flight.events or []) + fallback_events + flight.statustexts, key=lambda e: e[0])
+    events = sorted((flight.events or []) + fallback_events + flight.statustexts
+                    + mission_events(out / "logs" / "autopilot1.ulg"), key=lambda e: e[0])
     if progress and ind["degraded"]:
         print(f"[sitl] the run completed degraded: {ind['fallback_events']} fallback transitions"
               + (f"; gone: {', '.join(f'{n} ({w})' for n, w in flight.lost.items())}" if flight.lost else ""),
@@ -216,6 +218,7 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
         if main_thread:  # a native library must not have taken Ctrl-C away from us
             signal.signal(signal.SIGINT, on_term)
         with GroundStation(port=ports.gcs, vehicle_port_base=ports.local(0), signing_key=run_trust.signing_key) as gcs:
+            gcs.tlog = TlogWriter(out / "logs" / "gcs.tlog")  # the link's MAVLink traffic (client/tlog.py)
             _wait_up(gcs, procs, rec)
             flight.startup_s = time.perf_counter() - wall0
             if progress:

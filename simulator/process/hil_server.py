@@ -1,7 +1,7 @@
 """The simulator process: the plant behind one MAVLink HIL link per vehicle, in lockstep.
 
     python -m simulator.process.hil_server --config world.json [--out DIR] [--no-gate] [--speed X]
-                                           [--hil-token HEX]
+                                           [--hil-token HEX] [--live-port PORT]
 
 Links (PX4 SITL conventions, /work/shared sitl design): the simulator listens on TCP
 host:port_i (default 127.0.0.1:4560 + i) for vehicle i = 0, 1 and serves one autopilot on
@@ -48,8 +48,12 @@ Exit status (``contract/exit_codes.py``): 0 duration reached or signal; 1 intern
 3 start failed (port in use, no connection or no ready heartbeat within start_timeout_s);
 4 link lost (no reply within link_timeout_s, link closed); 5 plant state non-finite. The reason
 is the last log line and, with ``--out``, in simulator_summary.json (steps, wall and CPU time,
-real-time factor, reason, accepted events, dropped input, refused connections) beside truth.csv and
-truth_columns.txt. Log: one line per notable event on stderr, prefix ``[simulator]``.
+real-time factor, reason, accepted events, dropped input, refused connections, the truth rows written
+and their last stamp, the outputs that could not be completed) beside truth.csv, truth.ulg and
+truth_columns.txt, which are streamed as the run goes (``truth_log.py``): a stop only flushes the
+last batch, and an output that cannot be completed turns exit 0 into 1 with its name in the reason.
+``--live-port`` (or SLUNG_LIVE_PORT) serves a Foxglove live view of the truth on 127.0.0.1
+(``live_view.py``). Log: one line per notable event on stderr, prefix ``[simulator]``.
 """
 from __future__ import annotations
 
@@ -67,7 +71,7 @@ from pathlib import Path
 import numpy as np
 
 from contract import hil
-from contract.exit_codes import EXIT_INTERNAL, EXIT_LINK_LOST, EXIT_OK, EXIT_PLANT, EXIT_START, EXIT_USAGE
+from contract.exit_codes import EXIT_INTERNAL, EXIT_LINK_LOST, EXIT_OK, EXIT_PLANT, EXIT_START, EXIT_USAGE, exit_now
 from contract.ports import HIL_PORT_BASE
 from contract.hil import (FAILURE_OFF, FAILURE_OK, FAILURE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR, LOCKSTEP, MASS_MAX_KG,
                           MASS_MIN_KG, SIM_COMPONENT, mavlink)
@@ -78,6 +82,7 @@ from simulator.process.hil_codec import encode_hil_gps, encode_hil_sensor_pair
 from simulator.process.hil_gate import PortGate
 from simulator.process.hil_link import MAX_BAD_DATA_LINES, STALL_S, Link, Reply, RunEnd, controls_to_speeds, log
 from simulator.process.truth_log import TruthLog
+from contract.foxglove_scene import LIVE_PORT_ENV
 from simulator.plant.world import World
 from simulator.plant.world_config import (WorldConfig, WorldConfigError, build_world, load_world_config,
                                     parse_world_config, world_truth)
@@ -95,12 +100,13 @@ class HilServer:
     """The lockstep loop around one World: ``listen``, ``accept``, ``wait_ready``, ``run``."""
 
     def __init__(self, cfg: WorldConfig, out_dir: Path | None, gate: bool = True, spin_s: float = SPIN_S,
-                 token: str | None = None):
+                 token: str | None = None, live_port: int | None = None):
         self.cfg, self.out_dir, self.gate = cfg, out_dir, gate
         self.token = token  # contract.hil handshake token (None: the first connection is served)
         self.port_gates: list[PortGate] = []
         self.spin_s = spin_s  # s of polling before sleeping on a reply (0: sleep at once)
-        self.world = self.truth_log = None
+        self.world = self.truth_log = self.live = None
+        self.live_port = live_port
         self.links: list[Link] = []
         self.listeners: list[socket.socket] = []
         self.events: list[dict] = []
@@ -129,7 +135,8 @@ class HilServer:
         t0 = time.perf_counter()
         self.world, trim = build_world(self.cfg)
         self.plant = self.world.plant
-        self.truth_log = TruthLog(self.plant.truth)
+        self.live = live_view(self.live_port)  # --live-port: Foxglove view of the truth (live_view.py)
+        self.truth_log = TruthLog(self.plant.truth, self.out_dir, live=self.live)  # streamed from the first row
         # compile (or load from cache) the numba cores before the lockstep loop: a scratch copy
         scratch = World(self.plant.truth, trim.state, trim.rotor_cmd, seed=0)
         scratch.sense()
@@ -455,6 +462,9 @@ class HilServer:
                       (now.user - self.cpu_start.user, now.system - self.cpu_start.system))
         cpu = user + sys_
         sim = self.k * self.dt
+        incomplete = self._close_outputs()  # [what could not be completed, and why]
+        if incomplete and code == EXIT_OK:
+            code, reason = EXIT_INTERNAL, f"{reason}; outputs incomplete: {'; '.join(incomplete)}"
         summary = {
             "reason": reason, "exit_code": code, "steps": self.k, "sim_time_s": sim, "wall_s": wall,
             "real_time_factor": sim / wall if wall > 0 else None,
@@ -462,21 +472,55 @@ class HilServer:
             "cpu_user_s": user, "cpu_system_s": sys_, "cpu_us_per_step": 1e6 * cpu / self.k if self.k else None,
             "wall_us_per_step": {name: 1e6 * v / self.k if self.k else None for name, v in zip(PHASES, self.phase_s)},
             "wall_us_per_step_by_k_mod_5": [1e6 * v / n if n else None for v, n in zip(self.slot_s, self.slot_n)],
-            "truth_rows": 0 if self.truth_log is None else self.truth_log.n,
+            "truth_rows": 0 if self.truth_log is None else self.truth_log.rows_written,
+            "truth_last_t_s": None if self.truth_log is None else self.truth_log.last_t_s,
+            "outputs_incomplete": incomplete,
             "seed": self.cfg.seed, "gate": self.gate, "events": self.events,
             "dropped": {f"vehicle {l.index + 1}": {"bad_data_events": l.bad_events, "bad_data_bytes": l.bad_bytes,
                                                    **l.notes} for l in self.links if l is not None},
             "refused": {f"vehicle {g.index + 1}": dict(g.refused) for g in self.port_gates},
         }
         if self.out_dir is not None:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-            if self.truth_log is not None:
-                self.truth_log.write(self.out_dir)
-            (self.out_dir / "simulator_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+            try:
+                self.out_dir.mkdir(parents=True, exist_ok=True)
+                (self.out_dir / "simulator_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+            except OSError as e:
+                log(f"FAILED: simulator_summary.json not written: {e}")
+                code = code or EXIT_INTERNAL
         rtf = f", {sim / wall:.1f}x real time" if wall > 0 else ""
         log(f"{'stopped' if code == EXIT_OK else 'FAILED'}: {reason} ({self.k} steps, {sim:.3f} s simulated, "
             f"{wall:.2f} s wall{rtf}); exit {code}")
         return code
+
+    def _close_outputs(self) -> list[str]:
+        """Complete every streamed output; returns the ones that could not be, with the reason."""
+        incomplete = []
+        if self.truth_log is not None:
+            try:
+                self.truth_log.close()
+            except OSError as e:
+                incomplete.append(f"truth.csv ({self.truth_log.rows_written} rows written): {e}")
+        if self.live is not None:
+            try:
+                self.live.close()
+            except Exception as e:  # the view is no output: say so and go on
+                log(f"live view: close failed: {e}")
+        return incomplete
+
+
+def live_view(port: int | None):
+    """The live view on ``port`` (None or 0: none; ``live_view.LiveView``), logged."""
+    if not port:
+        return None
+    from simulator.process.live_view import LiveView
+    from simulator.process.truth_log import SLICES
+    try:
+        view = LiveView(port, SLICES)
+    except Exception as e:  # a view that cannot start never stops the run
+        log(f"live view not started on 127.0.0.1:{port}: {e}; running without it")
+        return None
+    log(f"live view: Foxglove WebSocket on ws://127.0.0.1:{view.port}")
+    return view
 
 
 def _on_signal(signum, _frame):
@@ -502,6 +546,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="us to poll for the replies (yielding the CPU) before sleeping; 0: sleep at once "
                          f"(default {SPIN_S * 1e6:g})")
     ap.add_argument("--start-timeout", type=float, help="s, longest wait for connections and ready heartbeats")
+    ap.add_argument("--live-port", type=int, default=None,
+                    help="serve a Foxglove live view of the truth on ws://127.0.0.1:PORT (live_view.py; default: "
+                         f"the environment variable {LIVE_PORT_ENV}, else none)")
     ap.add_argument("--hil-token", metavar="HEX",
                     help=f"per-run token ({hil.TOKEN_HEX_MIN}..{hil.TOKEN_HEX_MAX} hex digits): serve only autopilots "
                          "whose first frame is AUTH_KEY with it (contract.hil); default: the environment variable "
@@ -550,7 +597,9 @@ def main(argv=None) -> int:
     except hil.TokenError as e:
         log(f"FAILED: {e}")
         return EXIT_USAGE
-    server = HilServer(cfg, args.out, gate=not args.no_gate, spin_s=args.spin_us * 1e-6, token=token)
+    live_port = args.live_port if args.live_port is not None else int(os.environ.get(LIVE_PORT_ENV, "0") or 0)
+    server = HilServer(cfg, args.out, gate=not args.no_gate, spin_s=args.spin_us * 1e-6, token=token,
+                       live_port=live_port)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, _on_signal)
     try:
@@ -571,4 +620,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_now(main())  # outputs closed: no slow interpreter teardown
