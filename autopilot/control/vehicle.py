@@ -24,6 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from contract.compiled import bind_on_first_call
 from autopilot.control.accel_setpoint import accel_to_attitude
 from autopilot.control.control_params import AC_SIZE, ATT_SIZE, RC_SIZE
 from autopilot.estimation.ekf_predict import X_BA, X_BG, X_P, X_Q, X_V, ekf_predict
@@ -262,6 +263,21 @@ class VehicleAutopilot:
                                   max_collective_thrust({k: p.default for k, p in NOMINAL.items()}),
                                   float(self.inner_rate_hz))
         self.hte_state = hte.new_state(hv, self.hte_cfg, self.nominal_hover_thrust)
+        # the kernels this object calls (numba dispatchers; ``bind_kernels`` makes them direct)
+        self._hil_sensor_kernel = _hil_sensor_core
+        self._control_kernel = _control_core
+        self._estimate_kernel = _estimate_core
+
+    def bind_kernels(self) -> None:
+        """Call the sensor, control and estimate kernels through their compiled entries from
+        their next call on (``contract.compiled.bind_on_first_call``: the same machine code
+        without the per-call type resolution). Only for a caller that passes the same arrays
+        (types) on every call: the in-process lockstep, whose HIL_SENSOR values and
+        HIL_ACTUATOR_CONTROLS rows are fixed buffers; not the autopilot process, whose values
+        come from the wire."""
+        for attribute, kernel in (("_hil_sensor_kernel", _hil_sensor_core), ("_control_kernel", _control_core),
+                                  ("_estimate_kernel", _estimate_core)):
+            setattr(self, attribute, bind_on_first_call(self, attribute, kernel))
 
     # ------------------------------------------------------------------ sensors
     def on_sensor(self, t: float, sample: dict, fields_updated: int) -> None:
@@ -291,7 +307,7 @@ class VehicleAutopilot:
             ratio = _sensor_core(fields_updated, run_est, dt, self._buf, est.x, est.P, est.aux, est.status,
                                  est.work, est.prm, self._ctl, self._rho_ref, self._rho_comp)
         else:
-            ratio = _hil_sensor_core(values, fields_updated, run_est, dt, self._buf, est.x, est.P, est.aux,
+            ratio = self._hil_sensor_kernel(values, fields_updated, run_est, dt, self._buf, est.x, est.P, est.aux,
                                      est.status, est.work, est.prm, self._ctl, self._rho_ref, self._rho_comp)
         if fields_updated & FLAGS_MAG:
             self._mag = self._mag_held
@@ -351,7 +367,7 @@ class VehicleAutopilot:
         if not dt > 0.0:
             raise ValueError(f"InnerLoop.step: dt = {dt} s must be > 0 (from the sample timestamps)")
         est, inn = self.estimator, self.inner
-        self.rotor_cmd = _control_core(self._ctl, est.x, est.quat if est.initialised else self._q_level,
+        self.rotor_cmd = self._control_kernel(self._ctl, est.x, est.quat if est.initialised else self._q_level,
                                        self._buf, self.a_sp, float(self.yaw_sp), float(dt), inn.u_min,
                                        inn.u_max, inn.lag_gain, inn.rotor_tau, omega_max, controls,
                                        self.hte_state, self.hte_cfg, int(est.initialised))
@@ -383,7 +399,7 @@ class VehicleAutopilot:
         the hover-thrust estimate [N], its last innovation test ratio and innovation [m/s^2].
         """
         v = np.empty(E_SIZE)
-        _estimate_core(self.estimator.x, self._buf, self._accel_n, v)
+        self._estimate_kernel(self.estimator.x, self._buf, self._accel_n, v)
         self._accel_n = 0
         st = self.hte_state
         v[E_THRUST] = self.inner.diag[D_THRUST]

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from contract.compiled import bind_on_first_call
 from autopilot.protocols.hil_decode import decode_hil_gps, encode_actuator_controls
 from contract.hil import N_SENSOR_VALUES
 from simulator.process.hil_codec import decode_actuator_controls_pair, encode_hil_gps, encode_hil_sensor_pair
@@ -47,6 +48,12 @@ class Lockstep:
         # the rows and bound methods each step uses, made once (a plant step costs ~100 us in all)
         self._rows = (self._sensor[0], self._sensor[1], self._controls[0], self._controls[1])
         ap1, ap2 = self.autopilots
+        # every kernel of the step through its compiled entry after its first call
+        # (contract.compiled): the arguments are these fixed buffers and the objects' own arrays
+        for ap in self.autopilots:
+            ap.bind_kernels()
+        self._encode_sensor_pair = bind_on_first_call(self, "_encode_sensor_pair", encode_hil_sensor_pair)
+        self._decode_controls_pair = bind_on_first_call(self, "_decode_controls_pair", decode_actuator_controls_pair)
         self._calls = (world.sense, ap1.on_hil_sensor, ap2.on_hil_sensor, ap1.control_hil, ap2.control_hil,
                        world.step)
 
@@ -61,7 +68,7 @@ class Lockstep:
         world_sense, sensor_1_in, sensor_2_in = self._calls[:3]
         sensor_1, sensor_2 = self._rows[:2]
         frames = world_sense()
-        flags_1, gnss_1, flags_2, gnss_2 = encode_hil_sensor_pair(self._frames[0], self._frames[1], self._sensor)
+        flags_1, gnss_1, flags_2, gnss_2 = self._encode_sensor_pair(self._frames[0], self._frames[1], self._sensor)
         sensor_1_in(t, sensor_1, flags_1)
         if gnss_1:
             self.autopilots[0].on_gps(t, decode_hil_gps(encode_hil_gps(frames[0])[1]))
@@ -82,5 +89,5 @@ class Lockstep:
         else:
             for i, (ap, (q, rate)) in enumerate(zip(self.autopilots, attitude)):
                 self._controls[i] = encode_actuator_controls(ap.control(t, q, rate), self.omega_max_nom)
-        decode_actuator_controls_pair(self._controls, self.omega_max_true, self._cmd)
+        self._decode_controls_pair(self._controls, self.omega_max_true, self._cmd)
         calls[5](self._cmd)

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from contract.compiled import bind_on_first_call
 from contract.hil import MASS_MAX_KG, MASS_MIN_KG
 from simulator.plant import layout
 from simulator.plant.dynamics import (AUX_CABLE_FORCE, AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_SPECIFIC_FORCE, AUX_SPECIFIC_FORCE_NED, AUX_ANGULAR_ACCEL, AUX_THRUST, AUX_TORQUE,
@@ -91,6 +92,9 @@ class Plant:
         self.payload_mass = truth.payload_mass if payload_mass is None else _checked_mass(payload_mass)
         self.wind = wind
         self._lam[:] = 0.08
+        # plant_step through its compiled entry after the first call (contract.compiled): the
+        # arguments are this object's own arrays, of fixed types
+        self._plant_step = bind_on_first_call(self, "_plant_step", plant_step)
         self._init_fast_air(wind)
         self._update_air()
         self._k1[:] = self._evaluate()
@@ -175,7 +179,7 @@ class Plant:
             j = 0
         do_k1 = air or wind is None
         xn = np.empty(layout.STATE_SIZE)  # a new array per step, as rk4_step returns
-        plant_step(self.x, xn, self._buf, self.record, k, air, do_k1, ax, white, j, body, cfg, out)
+        self._plant_step(self.x, xn, self._buf, self.record, k, air, do_k1, ax, white, j, body, cfg, out)
         self.x = xn
         self.k = k
         if air:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from contract.compiled import bind_on_first_call
 from simulator.plant import layout
 from simulator.plant.plant import Plant
 from simulator.plant.sensors import make_suites
@@ -38,6 +39,9 @@ class World:
             raise ValueError("World: expected one sensor suite per vehicle, in vehicle order")
         self.dt = truth.dt
         self._refill_k = 0  # first step index of a sensor noise chunk not drawn yet
+        # sense_both through its compiled entry after the first call (contract.compiled): the
+        # arguments are the plant's and the suites' own arrays, of fixed types
+        self._sense_both = bind_on_first_call(self, "_sense_both", sense_both)
 
     @property
     def k(self) -> int:
@@ -56,7 +60,7 @@ class World:
             s0.refill(k)
             s1.refill(k)
             self._refill_k = min((s._chunk + 1) * s.chunk_steps for s in self.suites)
-        sense_both(k, p.x, p._aux, s0.frames, s0.params_array, s0.noise, s0.gm_state,
+        self._sense_both(k, p.x, p._aux, s0.frames, s0.params_array, s0.noise, s0.gm_state,
                    s1.frames, s1.params_array, s1.noise, s1.gm_state)
         return [s0.frame, s1.frame]
 
