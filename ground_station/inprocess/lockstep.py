@@ -44,7 +44,9 @@ class Lockstep:
         self._frames = [suite.frames for suite in world.suites]  # (1,) records that sense() fills
         self._sensor = np.zeros((2, N_SENSOR_VALUES), dtype=np.float32)  # HIL_SENSOR values, row = vehicle
         self._controls = np.zeros((2, 16), dtype=np.float32)  # HIL_ACTUATOR_CONTROLS.controls, row = vehicle
-        self._cmd = np.empty((2, 8))  # rotor speeds the plant receives [rad/s] (World.step copies them)
+        # rotor speeds the plant receives [rad/s]: decoded straight into the plant's held commands
+        # (Plant.rotor_cmd, a view into its buffer), then World.step() integrates with them
+        self._cmd = world.plant.rotor_cmd
         # the rows and bound methods each step uses, made once (a plant step costs ~100 us in all)
         self._rows = (self._sensor[0], self._sensor[1], self._controls[0], self._controls[1])
         ap1, ap2 = self.autopilots
@@ -90,4 +92,4 @@ class Lockstep:
             for i, (ap, (q, rate)) in enumerate(zip(self.autopilots, attitude)):
                 self._controls[i] = encode_actuator_controls(ap.control(t, q, rate), self.omega_max_nom)
         self._decode_controls_pair(self._controls, self.omega_max_true, self._cmd)
-        calls[5](self._cmd)
+        calls[5]()

@@ -134,6 +134,8 @@ class Plant:
         else:
             self._buf[B_GATE_LO], self._buf[B_GATE_HI] = math.inf, -math.inf
             self._gust_span = None
+        # the WindField's arrays the kernel updates in place (allocated once by WindField)
+        self._air_arrays = ((wind.x, wind._white, wind._body, wind._cfg, wind._out) if self._air else None)
         # placeholders of the right types for steps without the kernel's air update (not read)
         self._no_air = (np.zeros((N_BODIES, N_STATE)), np.zeros((N_BODIES, 1, N_WHITE)),
                         np.zeros((N_BODIES, B_SIZE)), np.zeros(CFG_SIZE),
@@ -168,12 +170,12 @@ class Plant:
                     cfg[CFG_BASE + 1] = base[1]
                     cfg[CFG_BASE + 2] = base[2]
                     wind._base_last = base
-            if wind._j == CHUNK:
+            j = wind._j
+            if j == CHUNK:
                 for i in range(N_BODIES):
                     wind.rngs[i].standard_normal(out=wind._white[i])
-                wind._j = 0
-            ax, white, body, cfg, out = wind.x, wind._white, wind._body, wind._cfg, wind._out
-            j = wind._j
+                wind._j = j = 0
+            ax, white, body, cfg, out = self._air_arrays
         else:
             ax, white, body, cfg, out = self._no_air
             j = 0

@@ -38,6 +38,7 @@ class World:
         if [s.offset for s in self.suites] != [layout.vehicle_offset(i) for i in range(2)]:
             raise ValueError("World: expected one sensor suite per vehicle, in vehicle order")
         self.dt = truth.dt
+        self._frame_pair = tuple(s.frame for s in self.suites)  # the records sense() fills, fixed
         self._refill_k = 0  # first step index of a sensor noise chunk not drawn yet
         # sense_both through its compiled entry after the first call (contract.compiled): the
         # arguments are the plant's and the suites' own arrays, of fixed types
@@ -52,7 +53,8 @@ class World:
         return self.plant.t
 
     def sense(self):
-        """Sensor frames of both vehicles at t_k (records overwritten by the next call)."""
+        """Sensor frames of both vehicles at t_k: a tuple of the two records, the same objects
+        every call (overwritten by the next call)."""
         p = self.plant
         k = p.k
         s0, s1 = self.suites
@@ -62,7 +64,7 @@ class World:
             self._refill_k = min((s._chunk + 1) * s.chunk_steps for s in self.suites)
         self._sense_both(k, p.x, p._aux, s0.frames, s0.params_array, s0.noise, s0.gm_state,
                    s1.frames, s1.params_array, s1.noise, s1.gm_state)
-        return [s0.frame, s1.frame]
+        return self._frame_pair
 
     def step(self, rotor_cmd: np.ndarray | None = None) -> None:
         """Integrate one step with ``rotor_cmd`` (2, 8) rad/s held."""
