@@ -15,7 +15,7 @@ its e_p_max, the largest distance of an agent from its slot over the flight, sta
 KEEP_M = half the 10 m separation (formation_separation_ned_m of tc1): beyond it an agent is
 nearer the other agent's slot line than its own and the cables' geometry is lost.
 
-Usage: python benchmarks/fault_sweep.py DIR [--figure docs/tc1_fault_sweep.png]
+Usage: python benchmarks/fault_sweep.py DIR [DIR ...] [--figure docs/tc1_fault_sweep.png]
 """
 from __future__ import annotations
 
@@ -81,7 +81,11 @@ def figure(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     ctrls = sorted({r["controller"] for r in rows}, key=lambda c: (c != "baseline", c))
-    seeds = len({r["seed"] for r in rows})
+    per_point = {}
+    for r in rows:
+        per_point.setdefault((r[COL], r["controller"]), set()).add(r["seed"])
+    lo, hi = min(map(len, per_point.values())), max(map(len, per_point.values()))
+    seeds = f"{lo}" if lo == hi else f"{lo}-{hi}"
     fig, axes = plt.subplots(1, len(SHOWN), figsize=(12, 3.8))
     for ax, (k, unit) in zip(axes, SHOWN):
         for c in ctrls:
@@ -110,10 +114,11 @@ def figure(rows: list[dict], path: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folder", type=Path, help="the campaign's --out folder")
+    ap.add_argument("folder", type=Path, nargs="+", help="the campaign's --out folder (several: their rows "
+                                                           "pooled, e.g. 5-30 % and 40-90 % sweeps)")
     ap.add_argument("--figure", type=Path, default=Path("docs/tc1_fault_sweep.png"))
     a = ap.parse_args(argv)
-    rows = load_rows(a.folder)
+    rows = [r for f in a.folder for r in load_rows(f)]
     figure(rows, a.figure)
     print(table(rows))
     n = {(r[COL], r["controller"]) for r in rows}
