@@ -4,7 +4,7 @@ The campaign: ``slung campaign --scenario tc1 --seeds N --vary fault.loss=0.05:0
 (rotor 2 of Agent 1 loses 5 .. 30 % of its speed at 28 s, turbulence and sensor noise by seed).
 This script reads DIR/runs.parquet (or the stored parts of an unfinished campaign) and writes
 
-* FIGURE (default docs/tc1_fault_sweep.png): e_p_av, e_p_max and e_v_max against the speed loss,
+* FIGURE (default docs/tc1_fault_sweep.png): e_p_av, e_p_max and e_v_av against the speed loss,
   per controller the mean over the seeds with its 95 % bootstrap interval (stats.bootstrap_ci)
   and every run as a dot; the formation-keeping threshold on e_p_max as a dashed line;
 * on stdout a Markdown table per severity: each controller's mean [95 % CI] of e_p_max and
@@ -29,7 +29,7 @@ import numpy as np
 
 KEEP_M = 5.0  # m, half of tc1's 10 m separation (see the docstring)
 COL = "vary.fault.loss"
-SHOWN = (("e_p_av", "m"), ("e_p_max", "m"), ("e_v_max", "m/s"))
+SHOWN = (("e_p_av", "m"), ("e_p_max", "m"), ("e_v_av", "m/s"))
 COLOURS = {"baseline": "tab:blue", "l1": "tab:red"}
 
 
@@ -97,8 +97,10 @@ def figure(rows: list[dict], path: Path) -> None:
             mean = np.array([y[x == v].mean() for v in levels])
             ci = np.array([_ci(y[x == v]) for v in levels])
             ax.plot(levels, mean, "-o", ms=4, color=COLOURS.get(c), label=c)
-            if np.all(np.isfinite(ci)):
-                ax.fill_between(levels, ci[:, 0], ci[:, 1], color=COLOURS.get(c), alpha=0.2)
+            known = np.isfinite(ci[:, 0])  # an interval needs >= 2 seeds at the point
+            if known.any():
+                ax.fill_between(levels, np.where(known, ci[:, 0], mean), np.where(known, ci[:, 1], mean),
+                                where=known, color=COLOURS.get(c), alpha=0.2)
         if k == "e_p_max":
             ax.axhline(KEEP_M, ls="--", color="k", lw=0.8, label=f"{KEEP_M:g} m (half the separation)")
         ax.set_xlabel("rotor 2 of Agent 1: speed loss [%]")
