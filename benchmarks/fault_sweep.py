@@ -15,7 +15,7 @@ its e_p_max, the largest distance of an agent from its slot over the flight, sta
 KEEP_M = half the 10 m separation (formation_separation_ned_m of tc1): beyond it an agent is
 nearer the other agent's slot line than its own and the cables' geometry is lost.
 
-Usage: python benchmarks/fault_sweep.py DIR [DIR ...] [--figure docs/tc1_fault_sweep.png]
+Usage: python benchmarks/fault_sweep.py DIR [DIR ...] [--figure docs/tc1_fault_sweep.png] [--max-seed N]
 """
 from __future__ import annotations
 
@@ -119,8 +119,11 @@ def main(argv=None) -> int:
     ap.add_argument("folder", type=Path, nargs="+", help="the campaign's --out folder (several: their rows "
                                                            "pooled, e.g. 5-30 % and 40-90 % sweeps)")
     ap.add_argument("--figure", type=Path, default=Path("docs/tc1_fault_sweep.png"))
+    ap.add_argument("--max-seed", type=int, default=None,
+                    help="leave out rows of higher seeds (a folder keeps every run it stored, also those of an "
+                         "interrupted larger campaign)")
     a = ap.parse_args(argv)
-    rows = [r for f in a.folder for r in load_rows(f)]
+    rows = [r for f in a.folder for r in load_rows(f) if a.max_seed is None or r["seed"] <= a.max_seed]
     figure(rows, a.figure)
     print(table(rows))
     n = {(r[COL], r["controller"]) for r in rows}
