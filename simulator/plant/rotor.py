@@ -211,11 +211,15 @@ def _solve_full(vc, vip, tau0, tau1, b2, lo, hi, tol):
 
 
 # ---------------------------------------------------------------- rotor loads
+OMEGA_STOPPED_RAD_S = 1e-6  # rad/s: below this a rotor is stopped (a failed motor's speed decays
+# exponentially and would reach subnormal floats, where tau1 = 0 divides by zero; loads there are ~1e-12 N)
+
+
 @njit(cache=True)
 def rotor_loads(omega, v_rel_body, rho, p, lam_guess):
     """Thrust, torque and H force of one rotor (blade element + uniform momentum inflow).
 
-    omega [rad/s] rotor speed magnitude (<= 0: stopped, all loads zero);
+    omega [rad/s] rotor speed magnitude (<= OMEGA_STOPPED_RAD_S: stopped, all loads zero);
     v_rel_body (3,) [m/s] hub velocity relative to the air, body FRD (disk normal -z_B);
     rho [kg/m^3]; p the plant record, ``simulator.plant.truth.plant_record()[0]``;
     lam_guess [-] previous inflow ratio (warm start only; NaN/inf allowed).
@@ -225,7 +229,7 @@ def rotor_loads(omega, v_rel_body, rho, p, lam_guess):
     relative wind (opposing the hub's in-plane motion through the air) while lambda > 0;
     lam [-] total inflow ratio, positive down through the disk).
     """
-    if not (omega > 0.0) and omega == omega:
+    if not (omega > OMEGA_STOPPED_RAD_S) and omega == omega:
         return 0.0, 0.0, 0.0, 0.0, 0.0
     radius = p.rotor_radius
     u_tip = omega * radius

@@ -280,3 +280,19 @@ def test_hover_coefficients_and_speed_for_thrust_in_wind():
     assert _loads(om, v)[0] == pytest.approx(T_ROTOR, rel=1e-11)
     with pytest.raises(ValueError, match="thrust"):
         rotor.hover_speed_for_thrust(-1.0, RHO, REC)
+
+
+@pytest.mark.parametrize("omega", [5e-324, 1e-300, 1e-9, rotor.OMEGA_STOPPED_RAD_S])
+def test_a_failed_rotor_decaying_to_subnormal_speed_is_stopped(omega):
+    """A motor at health 0 decays exponentially: its speed passes through subnormal floats,
+    where u_tip underflows to 0 and the inflow solve divided by zero (the simulator died on an
+    accepted INJECT_FAILURE). Below OMEGA_STOPPED_RAD_S the rotor is stopped: loads exactly 0."""
+    assert _loads(omega, [0.0, 0.0, 0.0]) == (0.0, 0.0, 0.0, 0.0, 0.0)
+    assert _loads(omega, [3.0, -2.0, 1.0]) == (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_thrust_just_above_the_stop_threshold_is_negligible():
+    """At 1e-3 rad/s in still air the thrust is ~ (omega / omega_hover)^2 of the hover thrust:
+    far below a newton; the threshold hides no load that matters."""
+    t = _loads(1e-3, [0.0, 0.0, 0.0])[0]
+    assert math.isfinite(t) and abs(t) < 1e-6
