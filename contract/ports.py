@@ -2,7 +2,9 @@
 arithmetic that lets several runs share one machine (``slung sitl --port-offset N``).
 
 Vehicle i = 0, 1 is MAVLink system i + 1. Its autopilot connects to the simulator on TCP
-HIL_PORT_BASE + i and talks to ground stations on UDP from VEHICLE_PORT_BASE + i to GCS_PORT.
+HIL_PORT_BASE + i and talks to ground stations on UDP from VEHICLE_PORT_BASE + i to GCS_PORT, and
+to an API client (MAVSDK, MAVROS: PX4 SITL's offboard link) from API_LOCAL_PORT_BASE + i to
+API_PORT_BASE + i (PX4's ROMFS init.d-posix/px4-rc.mavlink).
 The Zenoh peers (two autopilots, two formation nodes, the launcher) listen on TCP
 ZENOH_PORT_BASE + role, role = 0 .. N_ZENOH_PEERS - 1 (``autopilot/links/zenoh_link.py``). An offset
 N moves every MAVLink port by N and the Zenoh block by ZENOH_OFFSET_STRIDE x N.
@@ -15,6 +17,8 @@ HOST = "127.0.0.1"  # loopback by default (ARCHITECTURE.md, Trust)
 HIL_PORT_BASE = 4560  # TCP, the simulator listens on 4560 + i for vehicle i (PX4 SITL)
 GCS_PORT = 14550  # UDP, ground stations (QGroundControl / MAVProxy default, PX4 SITL)
 VEHICLE_PORT_BASE = 18570  # UDP, autopilot i sends from 18570 + i (PX4 SITL)
+API_PORT_BASE = 14540  # UDP, autopilot i's API link sends to 14540 + i (MAVSDK's udpin://:14540; PX4 SITL)
+API_LOCAL_PORT_BASE = 14580  # UDP, autopilot i's API link sends from 14580 + i (PX4 SITL)
 ZENOH_PORT_BASE = 7450  # TCP, Zenoh peer of role j listens on 7450 + j
 N_ZENOH_PEERS = 5  # Zenoh roles: autopilot 1, 2, formation node 1, 2, ground station
 ZENOH_OFFSET_STRIDE = 10  # Zenoh ports per port offset (>= N_ZENOH_PEERS)
@@ -42,6 +46,14 @@ class Ports:
     def local(self, i: int) -> int:
         """UDP port autopilot i sends from."""
         return VEHICLE_PORT_BASE + i + self.offset
+
+    def api(self, i: int) -> int:
+        """UDP port autopilot i's API link sends to (an SDK listens there)."""
+        return API_PORT_BASE + i + self.offset
+
+    def api_local(self, i: int) -> int:
+        """UDP port autopilot i's API link sends from."""
+        return API_LOCAL_PORT_BASE + i + self.offset
 
     @property
     def gcs(self) -> int:

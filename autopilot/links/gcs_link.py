@@ -2,7 +2,10 @@
 
 Autopilot i (sysid i + 1, component 1 MAV_COMP_ID_AUTOPILOT1) binds 127.0.0.1:18570 + i, streams
 telemetry to 127.0.0.1:14550 (and to every GCS address it has heard from), and answers each
-message to the address it came from. The only socket code of the vehicle's MAVLink side: the
+message to the address it came from. With ``api`` it also has PX4 SITL's second (API) link:
+it binds 127.0.0.1:14580 + i and streams to 127.0.0.1:14540 + i, where classic MAVSDK
+(``udpin://:14540``) and MAVROS listen; both links share the protocols. An address heard on
+the API socket is kept as (host, port, "api") and answered from that socket. The only socket code of the vehicle's MAVLink side: the
 protocols are the pure cores ``mission_protocol``, ``param_server`` and ``commands``.
 
 * :meth:`GcsLink.poll` reads the pending datagrams (non-blocking) within a budget per call
@@ -19,7 +22,9 @@ protocols are the pure cores ``mission_protocol``, ``param_server`` and ``comman
   other), the replies sent, the mission protocol's retries/timeouts and the paced parameter
   lists run, and the actions for the node returned (commands.Arm, StartMission, SetMode,
   InjectFailure; mission_protocol.MissionChanged, MissionSetCurrent).
-  MAV_CMD_SET_MESSAGE_INTERVAL is applied here (the link owns the telemetry rates).
+  MAV_CMD_SET_MESSAGE_INTERVAL is applied here (the link owns the telemetry rates), and
+  MAV_CMD_GET_MESSAGE_INTERVAL / REQUEST_MESSAGE answered (``message_requests``); TIMESYNC
+  requests are answered with the simulation time, as PX4 answers with its boot time.
 * MAVLink 2 signing (``signing_key``; ``contract.signing`` has the rules): everything sent is
   signed; a frame whose signature fails is dropped; an unsigned frame is refused, except
   RADIO_STATUS (``contract.signing.UNSIGNED_ALLOWED``: PX4's and ArduPilot's choice; why not
@@ -28,39 +33,37 @@ protocols are the pure cores ``mission_protocol``, ``param_server`` and ``comman
   PARAM_ERROR, mission writes MISSION_ACK DENIED, each with a STATUSTEXT; other unsigned
   messages (reads, heartbeats) are dropped and counted. Only signed senders become telemetry
   destinations.
-* :meth:`GcsLink.send_telemetry` streams at simulation-time rates: HEARTBEAT, SYS_STATUS and
-  MISSION_CURRENT 1 Hz; ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT 10 Hz.
+* :meth:`GcsLink.send_telemetry` streams at simulation-time rates the messages of
+  ``message_requests.STREAMS`` (PX4's defaults; HOME_POSITION also at once when it changes).
+  STATUSTEXT longer than 50 characters goes as MAVLink 2 chunks (id, chunk_seq), whoever made it.
 Times are the simulation time in microseconds, as everywhere in the lockstep.
 """
 from __future__ import annotations
 
-import math
 import socket
 import sys
 import time
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.protocols.commands import TELEMETRY, SetMessageInterval, px4_custom_mode
-from autopilot.estimation.nav_geodesy import reproject_ned
-from contract.frames import quat_to_euler
-from contract.ports import GCS_PORT, HOST, VEHICLE_PORT_BASE
+from autopilot.protocols.commands import GetMessageInterval, RequestMessage, SetMessageInterval
+from autopilot.protocols.message_requests import (SENSORS, STREAMS, MessageSource, VehicleStatus,  # noqa: F401
+                                                  euler_zyx, mission_current, timesync_reply)
+from contract.ports import API_LOCAL_PORT_BASE, API_PORT_BASE, GCS_PORT, HOST, VEHICLE_PORT_BASE
 from contract.signing import UNSIGNED_ALLOWED, LinkSigning
 
 COMP_ID = mavlink.MAV_COMP_ID_AUTOPILOT1
 ACCEPTED_TARGET_COMPONENTS = (0, COMP_ID, mavlink.MAV_COMP_ID_MISSIONPLANNER)  # as PX4's CHECK_SYSID_COMPID_MISSION
 MAX_PEERS = 8  # GCS addresses remembered for telemetry
-SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-           | mavlink.MAV_SYS_STATUS_SENSOR_GPS)
 MISSION_MESSAGES = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_REQUEST_LIST",
                               "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_CLEAR_ALL",
                               "MISSION_SET_CURRENT"})
 PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
 COMMAND_MESSAGES = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE"})
+STATUSTEXT_LEN = 50  # characters of one STATUSTEXT (common.xml)
+API = "api"  # the tag of an address heard on the API socket
 # unsigned while signing is on: these are answered with a refusal, every other one is dropped
 ANSWERED_WHEN_UNSIGNED = COMMAND_MESSAGES | {"PARAM_SET", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
                                              "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT"}
@@ -71,27 +74,6 @@ DATAGRAM_MAX_BYTES = 2_048  # bytes parsed of one datagram (a MAVLink 2 frame is
 UNSIGNED_REPLIES_PER_POLL = 2  # refusals answered to unsigned senders per poll (the rest: dropped, counted)
 LOG_FIRST = 5  # bad-input events logged one line each per window; the others are counted
 LOG_SUMMARY_S = 10.0  # s of link time: the window (one summary line of the counted ones at its end)
-
-
-@dataclass
-class VehicleStatus:
-    """What the telemetry needs, in SI units (NED world, FRD body, quaternion [w, x, y, z] body -> NED)."""
-
-    armed: bool
-    mode: str  # "AUTO.MISSION" | "HOLD"
-    position_ned: np.ndarray  # (3,) m, about home
-    velocity_ned: np.ndarray  # (3,) m/s
-    quaternion: np.ndarray  # (4,) -
-    body_rates: np.ndarray  # (3,) rad/s, FRD
-    mission_seq: int = 0
-    mission_total: int = 0
-    mission_state: int = mavlink.MISSION_STATE_UNKNOWN  # MISSION_STATE enum (common.xml)
-    hover_thrust: dict | None = None  # VehicleAutopilot.hover_thrust_estimate() (PX4 hover_thrust_estimate)
-
-
-def euler_zyx(q) -> tuple[float, float, float]:
-    """Roll, pitch, yaw [rad] (ZYX) of the body -> NED quaternion [w, x, y, z] (``contract.frames``)."""
-    return quat_to_euler(np.asarray(q, dtype=np.float64))
 
 
 class GcsLink:
@@ -108,7 +90,7 @@ class GcsLink:
 
     def __init__(self, instance: int, sysid: int, param_server, mission_protocol, commands, bind=None,
                  gcs=(HOST, GCS_PORT), *, home=None, log=None, signing_key: bytes | None = None,
-                 signing_link_id: int = 0, clock=time.time):
+                 signing_link_id: int = 0, clock=time.time, api=None):
         self.instance = int(instance)
         self.sysid = int(sysid)
         self.params = param_server
@@ -125,14 +107,31 @@ class GcsLink:
             raise OSError(f"[autopilot {self.instance}] cannot bind the GCS link to {bind}: {e}") from None
         self._sock.setblocking(False)
         self.address = self._sock.getsockname()
+        self._api_sock, self.api_target, self.api_address = None, None, None
+        if api is True:
+            api = ((HOST, API_LOCAL_PORT_BASE + self.instance), (HOST, API_PORT_BASE + self.instance))
+        if api is not None:
+            self._api_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                self._api_sock.bind(tuple(api[0]))
+            except OSError as e:
+                self._api_sock.close()
+                self._sock.close()
+                raise OSError(f"[autopilot {self.instance}] cannot bind the API link to {api[0]}: {e}") from None
+            self._api_sock.setblocking(False)
+            self.api_address = self._api_sock.getsockname()
+            self.api_target = (str(api[1][0]), int(api[1][1]), API)
+        self.source = MessageSource(self.sysid, self.home)
+        self.last_status: VehicleStatus | None = None
+        self.commands.can_send = lambda msg_id: self.source.available(msg_id, self.last_status)
         self._mav = mavlink.MAVLink(None, srcSystem=self.sysid, srcComponent=COMP_ID)
         self.signing = None if signing_key is None else LinkSigning(signing_key, signing_link_id, clock)
         if self.signing is not None:
             self.signing.attach(self._mav)
         self._peers: list = []  # GCS addresses heard from, most recent last
         self._addr_of: dict = {}  # (sysid, compid) -> address
-        self._interval = {k: v[1] for k, v in TELEMETRY.items()}  # message id -> interval [us] (-1 off)
-        self._due = {k: 0 for k in TELEMETRY}
+        self._interval = {k: v[1] for k, v in STREAMS.items()}  # message id -> interval [us] (-1 off)
+        self._due = {k: 0 for k in STREAMS}
         self._text_id = 0
         self.counters = {"received": 0, "dropped": 0, "sent": 0, "refused_unsigned": 0, "deferred_polls": 0}
         self.bad_input: Counter = Counter()  # kind -> count, over the link's life
@@ -149,18 +148,28 @@ class GcsLink:
             print(f"[autopilot {self.instance}] {text}", file=sys.stderr, flush=True)
 
     def _send(self, msg, addr) -> None:
+        """Send ``msg`` to ``addr`` ((host, port): the GCS socket; (host, port, "api"): the API
+        socket); a STATUSTEXT over 50 characters goes as chunks."""
+        if msg.get_type() == "STATUSTEXT" and len(_text_bytes(msg.text)) > STATUSTEXT_LEN and not msg.id:
+            for chunk in self._chunks(msg.severity, _text_bytes(msg.text)):
+                self._send(chunk, addr)
+            return
         if self.signing is not None:
             self.signing.tick()
         buf = msg.pack(self._mav)
         self._mav.seq = (self._mav.seq + 1) % 256
+        sock = self._sock
+        if len(addr) == 3:
+            sock, addr = self._api_sock, addr[:2]
         try:
-            self._sock.sendto(buf, addr)
+            sock.sendto(buf, addr)
             self.counters["sent"] += 1
         except OSError as e:
             self.log(f"send {msg.get_type()} to {addr} failed: {e}")
 
     def _destinations(self) -> list:
-        return [self.gcs] + [p for p in self._peers if p != self.gcs]
+        fixed = [self.gcs] + ([self.api_target] if self.api_target is not None else [])
+        return fixed + [p for p in self._peers if p not in fixed]
 
     def broadcast(self, msg) -> None:
         """Send ``msg`` to the configured GCS and every GCS address heard from."""
@@ -208,17 +217,20 @@ class GcsLink:
         self._unsigned_replies = 0
         if self.signing is not None:
             self.signing.tick()
+        socks = [(self._sock, None)] + ([(self._api_sock, API)] if self._api_sock is not None else [])
         for _ in range(POLL_MAX_DATAGRAMS):
-            if budget["bytes"] <= 0 or budget["frames"] <= 0:
+            if budget["bytes"] <= 0 or budget["frames"] <= 0 or not socks:
                 break
+            sock, tag = socks[0]
             try:
-                data, addr = self._sock.recvfrom(65535)
+                data, addr = sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
-                break
+                socks.pop(0)  # this socket is empty: the next one
+                continue
             except ConnectionError:  # an ICMP error of an earlier send on some systems
                 continue
             budget["bytes"] -= len(data)
-            self._datagram(data, addr, t, actions, budget)
+            self._datagram(data, addr if tag is None else (addr[0], addr[1], tag), t, actions, budget)
         else:
             self.counters["deferred_polls"] += 1  # datagrams may be left for the next poll
         for reply in self.missions.tick(t):
@@ -308,8 +320,17 @@ class GcsLink:
             replies, action = self.commands.handle(m, t, authenticated)
             if isinstance(action, SetMessageInterval):
                 self._set_interval(action)
+            elif isinstance(action, GetMessageInterval):
+                replies.append(mavlink.MAVLink_message_interval_message(action.message_id,
+                                                                        self._interval.get(action.message_id, 0)))
+            elif isinstance(action, RequestMessage):
+                msg = self.source.build(action.message_id, t, self.last_status)
+                replies.extend(msg if isinstance(msg, list) else [] if msg is None else [msg])
             elif action is not None:
                 actions.append(action)
+        elif kind == "TIMESYNC":
+            reply = timesync_reply(m, t)
+            replies = [] if reply is None else [reply]
         for r in replies:
             self._send(r, addr)
         if not authenticated:  # the cores' reasons for an unsigned sender: rate-limited as bad input
@@ -318,80 +339,49 @@ class GcsLink:
                     self._bad("unsigned", f"{line} [{addr}]")
 
     def _set_interval(self, a: SetMessageInterval) -> None:
-        self._interval[a.message_id] = TELEMETRY[a.message_id][1] if a.interval_us == 0 else a.interval_us
+        self._interval[a.message_id] = STREAMS[a.message_id][1] if a.interval_us == 0 else a.interval_us
         self._due[a.message_id] = 0
-        self.log(f"{TELEMETRY[a.message_id][0]} interval set to {self._interval[a.message_id]} us")
+        self.log(f"{STREAMS[a.message_id][0]} interval set to {self._interval[a.message_id]} us")
 
     # --- sending ---
     def send_telemetry(self, t_usec: int, status: VehicleStatus) -> None:
         """Stream the telemetry that is due at simulation time ``t_usec`` [us]."""
         t = int(t_usec)
+        self.last_status = status
         for msg_id, interval in self._interval.items():
             if interval <= 0 or t < self._due[msg_id]:
                 continue
             due = self._due[msg_id] + interval
             self._due[msg_id] = due if due > t else t + interval  # keep the phase unless far behind
-            msg = self._telemetry(msg_id, t, status)
+            msg = self.source.build(msg_id, t, status)
             for m in (msg if isinstance(msg, list) else [] if msg is None else [msg]):
                 self.broadcast(m)
 
-    def _telemetry(self, msg_id: int, t: int, s: VehicleStatus):
-        ms = (t // 1000) & 0xFFFFFFFF
-        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            base = (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-                    | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)  # PX4: AUTO modes
-            if s.armed:
-                base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-            return mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_OCTOROTOR, mavlink.MAV_AUTOPILOT_PX4, base, px4_custom_mode(s.mode),
-                mavlink.MAV_STATE_ACTIVE if s.armed else mavlink.MAV_STATE_STANDBY, 3)
-        if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            return mavlink.MAVLink_sys_status_message(SENSORS, SENSORS, SENSORS, 0, 65535, -1, -1, 0, 0, 0, 0, 0, 0,
-                                                      0, 0, 0)  # battery not simulated: UINT16_MAX / -1
-        p, v = np.asarray(s.position_ned, float), np.asarray(s.velocity_ned, float)
-        if msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-            roll, pitch, yaw = euler_zyx(s.quaternion)
-            w = np.asarray(s.body_rates, float)
-            return mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, w[0], w[1], w[2])
-        if msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            return mavlink.MAVLink_local_position_ned_message(ms, p[0], p[1], p[2], v[0], v[1], v[2])
-        if msg_id == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            if self.home is None:
-                return None
-            lat, lon, alt = reproject_ned(p[0], p[1], p[2], *self.home)
-            cm = [int(max(-32768, min(32767, round(c * 100.0)))) for c in v]
-            hdg = int(round(math.degrees(euler_zyx(s.quaternion)[2]) * 100.0)) % 36000
-            return mavlink.MAVLink_global_position_int_message(
-                ms, int(round(math.degrees(lat) * 1e7)), int(round(math.degrees(lon) * 1e7)), int(round(alt * 1000.0)),
-                int(round(-p[2] * 1000.0)), cm[0], cm[1], cm[2], hdg)
-        if msg_id == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
-            return self._mission_current_msg(s.mission_seq, s.mission_total, s.mission_state, s.mode)
-        if msg_id == mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT:
-            h = s.hover_thrust
-            if not h:
-                return None
-            return [mavlink.MAVLink_named_value_float_message(ms, name, float(h[key]))
-                    for name, key in ((b"HTE_THR", "hover_thrust"), (b"HTE_INNOV", "accel_innov"),
-                                      (b"HTE_RATIO", "accel_innov_test_ratio"))]
-        return None
+    def set_home(self, home, t_usec: int = 0) -> None:
+        """A new home (lat, lon [rad], alt [m]): HOME_POSITION at once (PX4: on change)."""
+        self.home = tuple(float(h) for h in home)
+        self.source.home = self.home
+        self.broadcast(self.source.home_position(t_usec))
 
     @staticmethod
     def _mission_current_msg(seq: int, total: int, state: int, mode: str = "AUTO.MISSION"):
-        return mavlink.MAVLink_mission_current_message(int(seq), int(total) if total > 0 else 65535, int(state),
-                                                       1 if mode == "AUTO.MISSION" else 2)
+        return mission_current(seq, total, state, mode)
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT to the GCS; texts over 50 characters go as chunks (id, chunk_seq; common.xml)."""
         raw = text.encode("ascii", "replace")
-        if len(raw) <= 50:
-            self.broadcast(mavlink.MAVLink_statustext_message(severity, raw, 0, 0))
-            return
+        for m in self._chunks(severity, raw):
+            self.broadcast(m)
+
+    def _chunks(self, severity: int, raw: bytes) -> list:
+        """STATUSTEXT messages of ``raw``: one if it fits, else chunks with one new id."""
+        if len(raw) <= STATUSTEXT_LEN:
+            return [mavlink.MAVLink_statustext_message(severity, raw, 0, 0)]
         self._text_id = self._text_id % 65535 + 1
-        chunks = [raw[k:k + 50] for k in range(0, len(raw), 50)]
-        if len(chunks[-1]) == 50:
+        chunks = [raw[k:k + STATUSTEXT_LEN] for k in range(0, len(raw), STATUSTEXT_LEN)]
+        if len(chunks[-1]) == STATUSTEXT_LEN:
             chunks.append(b"")  # the last chunk must be shorter than 50 (a NUL ends the text)
-        for k, c in enumerate(chunks):
-            self.broadcast(mavlink.MAVLink_statustext_message(severity, c, self._text_id, k))
+        return [mavlink.MAVLink_statustext_message(severity, c, self._text_id, k) for k, c in enumerate(chunks)]
 
     def mission_current(self, seq: int, total: int | None = None, state: int = mavlink.MISSION_STATE_ACTIVE) -> None:
         """MISSION_CURRENT now (on a change of the current item; it is also streamed at 1 Hz)."""
@@ -409,9 +399,15 @@ class GcsLink:
 
     def close(self) -> None:
         self._sock.close()
+        if self._api_sock is not None:
+            self._api_sock.close()
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _text_bytes(text) -> bytes:
+    return text if isinstance(text, bytes) else str(text).encode("ascii", "replace")

@@ -54,6 +54,7 @@ from contract.signing import SigningKeyError, read_key_file  # noqa: E402
 from contract.timing import DECIMATION, PERIOD_USEC, STEP_USEC  # noqa: E402
 from autopilot.protocols.commands import Arm, CommandHandler, InjectFailure, SetMode, StartMission  # noqa: E402
 from autopilot.formation.core import FormationCore  # noqa: E402
+from autopilot.estimation.battery import BatteryModel  # noqa: E402
 from autopilot.links.gcs_link import GcsLink, VehicleStatus  # noqa: E402
 from autopilot.protocols.hil_decode import decode_hil_gps  # noqa: E402
 from autopilot.protocols.hil_wire import HilFrames, token_frame  # noqa: E402
@@ -221,7 +222,10 @@ class Node:
         self.start_seq = 0  # the item AUTO.MISSION starts from (MISSION_SET_CURRENT before the start)
         self.gcs = GcsLink(self.i, self.agent, self.params, self.missions, self.commands,
                            bind=(a.host, a.local_port if a.local_port else ports.VEHICLE_PORT_BASE + self.i),
-                           gcs=(a.gcs_host, a.gcs_port), home=self.origin, signing_key=_signing_key(a.signing_key))
+                           gcs=(a.gcs_host, a.gcs_port), home=self.origin, signing_key=_signing_key(a.signing_key),
+                           api=None if a.api_port < 0 else ((a.host, a.api_local_port or ports.API_LOCAL_PORT_BASE + self.i),
+                                                            (a.gcs_host, a.api_port or ports.API_PORT_BASE + self.i)))
+        self.battery = BatteryModel(self.params.values)  # BATTERY_STATUS: fed by the commanded shaft power
         if a.signing_key:
             self.log(f"MAVLink signing on (key file {a.signing_key}): unsigned commands and writes are refused")
         values = {"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]}
@@ -363,10 +367,14 @@ class Node:
     def _status(self) -> VehicleStatus:
         est = self.ap.estimator
         m = self.mission
+        rates = self.ap._last_gyro - est.gyro_bias  # the estimated body rates [rad/s] (PX4: vehicle_angular_velocity)
         return VehicleStatus(self.armed, self.mode, est.position.copy(), est.velocity.copy(), est.quat.copy(),
-                             np.zeros(3), m.current_seq if m else 0, len(self.missions.items),
+                             rates, m.current_seq if m else 0, len(self.missions.items),
                              mavlink.MISSION_STATE_ACTIVE if m and not m.finished else mavlink.MISSION_STATE_NOT_STARTED,
-                             self.ap.hover_thrust_estimate())
+                             self.ap.hover_thrust_estimate(), gps=self.gps, battery=self.battery.state(),
+                             estimator={"initialised": est.initialised, "status": est.status,
+                                        "variances": est.covariance_diagonal()},
+                             throttle=float(np.mean((self.ap.rotor_cmd / self.omega_max) ** 2)))
 
     # ------------------------------------------------------------ lockstep
     def step(self, t_us: int, values: np.ndarray, fields_updated: int) -> None:
@@ -450,6 +458,8 @@ class Node:
         if self.sp_delay:
             self._publish(self.last_outputs)
         self._actions(self._poll_gcs(t_us), t)
+        kq = self.params.get("ROT_KQ") * self.ap.density_ratio
+        self.battery.step(kq * float(np.sum(np.abs(self.ap.rotor_cmd) ** 3)), PERIOD_USEC * 1e-6)  # P = k_Q sum w^3
         self.gcs.send_telemetry(t_us, self._status())
 
     def _publish(self, outputs) -> None:
@@ -582,6 +592,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"local UDP port (default {ports.VEHICLE_PORT_BASE} + instance)")
     ap.add_argument("--gcs-host", default=ports.HOST)
     ap.add_argument("--gcs-port", type=int, default=ports.GCS_PORT)
+    ap.add_argument("--api-port", type=int, default=0,
+                    help=f"UDP port the API link sends to (default {ports.API_PORT_BASE} + instance; -1: no API link)")
+    ap.add_argument("--api-local-port", type=int, default=0,
+                    help=f"local UDP port of the API link (default {ports.API_LOCAL_PORT_BASE} + instance)")
     ap.add_argument("--namespace", default="default", help="Zenoh key namespace of this run")
     ap.add_argument("--zenoh-base-port", type=int, default=ports.ZENOH_PORT_BASE)
     ap.add_argument("--zenoh-router", default=None)

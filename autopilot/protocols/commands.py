@@ -26,11 +26,20 @@ dataclass that the autopilot node executes. Supported:
   unit (only FAILURE_UNIT_SYSTEM_MOTOR 101), param2 failure type (FAILURE_TYPE_OK 0: healthy
   again, OFF 1: speed loss 1, SLOW 5: speed loss = param4), param3 motor instance 1..8 (0 =
   all). Documented extensions (the standard leaves them unused): param4 = speed-loss fraction
-  in [0, 1] for SLOW; param5 = activation time [s of simulation time], 0 = now, at most
+  in [0, 1] for SLOW; param5 = activation time [s of simulation time], 0 or NaN = now, at most
   :data:`MAX_SCHEDULE_S` ahead, at most :data:`MAX_SCHEDULED_FAILURES` pending; a time in the past is DENIED (so a scheduled fault is applied
   at the same step in every run, lockstep). Other units or types: UNSUPPORTED. -> :class:`InjectFailure`.
-* MAV_CMD_SET_MESSAGE_INTERVAL (511): param1 message id (the telemetry set below), param2
-  interval [us] (-1 off, 0 default, >= 10000) -> :class:`SetMessageInterval`.
+* MAV_CMD_SET_MESSAGE_INTERVAL (511): param1 message id (any of ``message_requests.STREAMS``),
+  param2 interval [us] (-1 off, 0 default, >= 10000) -> :class:`SetMessageInterval`;
+  MAV_CMD_GET_MESSAGE_INTERVAL (510): param1 message id -> :class:`GetMessageInterval` (the
+  link answers MESSAGE_INTERVAL: the interval, -1 off, 0 not available; as PX4).
+* MAV_CMD_REQUEST_MESSAGE (512): param1 message id -> :class:`RequestMessage` (the link sends
+  it after the ACK); DENIED when the vehicle cannot send it (now): :attr:`CommandHandler.can_send`.
+  param1 = MESSAGE_INTERVAL (244) with param2 = an id is GET_MESSAGE_INTERVAL (common.xml).
+  The legacy MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES (520) and MAV_CMD_REQUEST_PROTOCOL_VERSION
+  (519) request AUTOPILOT_VERSION and PROTOCOL_VERSION, as PX4 answers them.
+* NaN (MAVSDK's and QGroundControl's "unused") in a param means its default wherever a
+  command has one (below); a command that needs the value refuses NaN, naming the param.
 * anything else: MAV_RESULT_UNSUPPORTED.
 """
 from __future__ import annotations
@@ -40,6 +49,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.protocols.message_requests import MSG_ID_PROTOCOL_VERSION, STREAMS
 from autopilot.protocols.mission_protocol import statustext
 from contract.hil import CMD_INJECT_FAILURE, FAILURE_UNIT_SYSTEM_MOTOR, SIM_COMPONENT
 from contract.timing import PERIOD_USEC
@@ -55,16 +65,8 @@ MOTORS = 8
 MAX_SCHEDULE_S = 86_400.0  # s of simulation time: how far ahead a failure may be scheduled (param5)
 MAX_SCHEDULED_FAILURES = 64  # failures accepted and not yet applied (beyond: DENIED)
 
-# telemetry the GCS link streams: message id -> (name, default interval [us])
-TELEMETRY = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: ("HEARTBEAT", 1_000_000),
-             mavlink.MAVLINK_MSG_ID_SYS_STATUS: ("SYS_STATUS", 1_000_000),
-             mavlink.MAVLINK_MSG_ID_ATTITUDE: ("ATTITUDE", 100_000),
-             mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: ("LOCAL_POSITION_NED", 100_000),
-             mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: ("GLOBAL_POSITION_INT", 100_000),
-             mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: ("MISSION_CURRENT", 1_000_000),
-             # the hover-thrust estimate (PX4's hover_thrust_estimate topic): HTE_THR [normalised],
-             # HTE_INNOV [m/s^2], HTE_RATIO [-], one NAMED_VALUE_FLOAT each
-             mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: ("NAMED_VALUE_FLOAT", 500_000)}
+# what the GCS link can send and its default intervals: message_requests.STREAMS (declared once there)
+TELEMETRY = {k: v for k, v in STREAMS.items() if v[1] > 0}  # streamed by default: id -> (name, interval [us])
 MIN_INTERVAL_US = PERIOD_USEC  # us, the formation period: nothing new to tell faster than 100 Hz
 
 
@@ -108,6 +110,16 @@ class InjectFailure:
 
 
 @dataclass(frozen=True)
+class RequestMessage:
+    message_id: int
+
+
+@dataclass(frozen=True)
+class GetMessageInterval:
+    message_id: int
+
+
+@dataclass(frozen=True)
 class SetMessageInterval:
     message_id: int
     interval_us: int  # -1 off, 0 default, else the interval
@@ -138,6 +150,7 @@ class CommandHandler:
         self.in_flight = False  # the node sets it when the lockstep starts (disarm is then refused)
         self.mission_running = False  # the node sets it when it starts a mission (HOLD is then refused)
         self.scheduled_failures = 0  # accepted, not yet applied (the node keeps it current)
+        self.can_send = lambda message_id: message_id in STREAMS  # the GCS link sets its own check
         self._log: list[str] = []
 
     def take_log(self) -> list[str]:
@@ -161,7 +174,13 @@ class CommandHandler:
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
         handler = {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm, mavlink.MAV_CMD_MISSION_START: self._start,
                    mavlink.MAV_CMD_DO_SET_MODE: self._mode, mavlink.MAV_CMD_INJECT_FAILURE: self._failure,
-                   mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._interval}.get(command)
+                   mavlink.MAV_CMD_SET_MESSAGE_INTERVAL: self._interval,
+                   mavlink.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
+                   mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
+                   mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+                       lambda p, t: self._request(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
+                   mavlink.MAV_CMD_REQUEST_PROTOCOL_VERSION:
+                       lambda p, t: self._request(MSG_ID_PROTOCOL_VERSION)}.get(command)
         replies, action = [], None
         if not authenticated:
             result = mavlink.MAV_RESULT_DENIED
@@ -223,9 +242,15 @@ class CommandHandler:
         if self.params.get("SYS_FAILURE_EN") < 0.5:
             raise Refused(mavlink.MAV_RESULT_DENIED, "Failure injection disabled (SYS_FAILURE_EN 0)")
         unit, ftype, inst, loss, t_act = p[:5]
-        for k, name in ((0, "unit"), (1, "type"), (2, "motor"), (3, "speed loss"), (4, "time")):
-            if not math.isfinite(p[k]):
-                raise Refused(mavlink.MAV_RESULT_DENIED, f"failure: param{k + 1} {name} {p[k]:g} not finite")
+        if math.isnan(t_act):
+            t_act = 0.0  # NaN (unused, as MAVSDK's failure plugin sends it): the default, now
+        if ftype != mavlink.FAILURE_TYPE_SLOW and math.isnan(loss):
+            loss = 0.0  # not read for OK and OFF
+        for k, name, value in ((0, "unit", unit), (1, "type", ftype), (2, "motor", inst), (3, "speed loss", loss),
+                               (4, "time", t_act)):
+            if not math.isfinite(value):
+                raise Refused(mavlink.MAV_RESULT_DENIED, f"failure: param{k + 1} {name} {value:g} not finite"
+                              + (" (SLOW needs the speed loss 0..1)" if k == 3 else ""))
         if unit != FAILURE_UNIT_SYSTEM_MOTOR:
             raise Refused(mavlink.MAV_RESULT_UNSUPPORTED, f"failure unit {unit:g} unsupported "
                                                   f"({FAILURE_UNIT_SYSTEM_MOTOR} motor only)")
@@ -252,8 +277,25 @@ class CommandHandler:
     @staticmethod
     def _interval(p, t):
         msg_id, interval = p[0], p[1]
-        if msg_id not in TELEMETRY:
-            raise Refused(mavlink.MAV_RESULT_DENIED, f"message interval: id {msg_id:g} not streamed")
+        _whole(msg_id, "message interval: param1 message id", 0, 2 ** 24 - 1)
+        if msg_id not in STREAMS:
+            raise Refused(mavlink.MAV_RESULT_DENIED, f"message interval: id {msg_id:g} not sent by this vehicle")
         if not (interval in (-1.0, 0.0) or (math.isfinite(interval) and MIN_INTERVAL_US <= interval <= 2 ** 31 - 1)):
             raise Refused(mavlink.MAV_RESULT_DENIED, f"message interval {interval:g} us: -1, 0 or >= {MIN_INTERVAL_US}")
         return SetMessageInterval(int(msg_id), int(interval))
+
+    @staticmethod
+    def _get_interval(p, t):
+        return GetMessageInterval(_whole(p[0], "get message interval: param1 message id", 0, 2 ** 24 - 1))
+
+    def _request_message(self, p, t):
+        msg_id = _whole(p[0], "request message: param1 message id", 0, 2 ** 24 - 1)
+        if msg_id == mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            return GetMessageInterval(_whole(p[1], "request MESSAGE_INTERVAL: param2 message id", 0, 2 ** 24 - 1))
+        return self._request(msg_id)
+
+    def _request(self, msg_id: int):
+        if not self.can_send(msg_id):
+            name = STREAMS[msg_id][0] if msg_id in STREAMS else f"message {msg_id}"
+            raise Refused(mavlink.MAV_RESULT_DENIED, f"request: {name} not available on this vehicle")
+        return RequestMessage(msg_id)

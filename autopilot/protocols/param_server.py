@@ -29,7 +29,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.control import control_params
 
-from autopilot.estimation import estimator_params, hover_thrust
+from autopilot.estimation import battery, estimator_params, hover_thrust
 
 from autopilot import nominal
 from autopilot.protocols.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S, statustext
@@ -61,7 +61,7 @@ PARAMS = table(
               "mission upload: resends of one request before the upload is cancelled (20 x 0.25 s = PX4's 5 s)"),
 )
 INTEGER_PARAMS = frozenset({"SYS_FAILURE_EN", "FORM_SP_DELAY", "MIS_ACC_MODE", "MIS_TOUT_PAYLD", "MIS_RETRY_MAX", "MPC_USE_HTE",
-                            "FORM_MASS_FF"})  # must be whole numbers
+                            "FORM_MASS_FF"}) | battery.INTEGER  # must be whole numbers
 # what acts when set in flight, and who applies it (every other parameter is read once at start)
 RUNTIME_PARAMS = frozenset({
     "SYS_FAILURE_EN",  # commands.CommandHandler reads it at every MAV_CMD_INJECT_FAILURE
@@ -71,7 +71,7 @@ RUNTIME_PARAMS = frozenset({
 })
 LIST_VALUES_PER_TICK = 10  # PARAM_VALUEs of running lists per tick (all senders together)
 MAX_LISTS = 4  # senders with a PARAM_REQUEST_LIST in flight at once
-TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, hover_thrust.PARAMS, PARAMS)
+TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, hover_thrust.PARAMS, battery.PARAMS, PARAMS)
 
 
 class ParamServer:

@@ -184,6 +184,7 @@ class GroundStation:
         self._vehicle_host, self._vehicle_port_base = vehicle_host, vehicle_port_base
         self._heartbeat = heartbeat
         self._last_hb_sent = -math.inf
+        self._last_announce = -math.inf
         self.vehicles: dict[int, VehicleStatus] = {}
 
     # --- lifetime ---
@@ -334,6 +335,11 @@ class GroundStation:
             missing = [s for s in sysids if s not in self.vehicles]
             if not missing:
                 return
+            now = time.monotonic()
+            if now - self._last_announce >= HEARTBEAT_PERIOD_S:  # a station on another port than
+                self._last_announce = now  # the vehicles send to: they learn it from this (PX4 does)
+                for s in missing:
+                    self.announce(self.address(s))
             if time.monotonic() >= deadline:
                 raise GcsTimeout(f"vehicle {missing[0]}: no heartbeat within {timeout_s:g} s "
                                  f"(listening on UDP {GCS_HOST}:{self.port}){self._refusals()}")

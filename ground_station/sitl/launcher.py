@@ -121,7 +121,7 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
     ports = Ports(port_offset)
-    busy = busy_ports(ports)
+    busy = busy_ports(ports, serve)
     if busy:
         raise SitlError(f"port offset {port_offset}: in use: {', '.join(busy)} (choose another --port-offset)")
     extra = extra_args()
@@ -201,7 +201,10 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
         flight.rec = rec = Recorder(namespace, ports.zenoh, formation_logs, run_trust.zenoh_credentials())
         if main_thread:  # a native library must not have taken Ctrl-C away from us
             signal.signal(signal.SIGINT, on_term)
-        with GroundStation(port=ports.gcs, vehicle_port_base=ports.local(0), signing_key=run_trust.signing_key) as gcs:
+        # serving: the launcher listens on a free port (the vehicles learn it from its heartbeats),
+        # 14550 is the outside ground station's, whether it is already open or not
+        with GroundStation(port=0 if serve else ports.gcs, vehicle_port_base=ports.local(0),
+                           signing_key=run_trust.signing_key) as gcs:
             _wait_up(gcs, procs, rec)
             flight.startup_s = time.perf_counter() - wall0
             if progress:

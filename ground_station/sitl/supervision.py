@@ -193,13 +193,16 @@ def extra_args() -> dict[str, list[str]]:
     return {k: [str(x) for x in v] for k, v in doc.items()}
 
 
-def busy_ports(ports: Ports) -> list[str]:
-    """The run's loopback ports that something else holds: TCP 4560+off+i (simulator) and
-    7450+10 off+j (Zenoh, j = 0..4), UDP 18570+off+i (autopilots) and 14550+off (GCS)."""
+def busy_ports(ports: Ports, serve: bool = False) -> list[str]:
+    """The run's loopback ports that something else holds: the ones the SITL binds itself, TCP
+    4560+off+i (simulator) and 7450+10 off+j (Zenoh, j = 0..4), UDP 18570+off+i and 14580+off+i
+    (the autopilots' GCS and API links), and UDP 14550+off (GCS) unless ``serve``: a serving
+    SITL only sends there, as PX4 SITL does, so a ground station already listening is welcome."""
     import socket
     vehicles = range(N_VEHICLES)
     wanted = [("tcp", ports.sim(i)) for i in vehicles] + [("tcp", ports.zenoh + j) for j in range(N_ZENOH_PEERS)] \
-        + [("udp", ports.local(i)) for i in vehicles] + [("udp", ports.gcs)]
+        + [("udp", ports.local(i)) for i in vehicles] + [("udp", ports.api_local(i)) for i in vehicles] \
+        + ([] if serve else [("udp", ports.gcs)])
     busy = []
     for proto, port in wanted:
         with socket.socket(socket.AF_INET, socket.SOCK_STREAM if proto == "tcp" else socket.SOCK_DGRAM) as so:
@@ -227,6 +230,7 @@ def start_children(procs: "Processes", out: Path, s, controller: str, ports: Por
     for i in range(N_VEHICLES):
         procs.start(f"autopilot{i + 1}", ["autopilot.processes.autopilot_node", "--instance", str(i),
                                           "--hil-port", str(ports.sim(i)), "--local-port", str(ports.local(i)),
+                                          "--api-port", str(ports.api(i)), "--api-local-port", str(ports.api_local(i)),
                                           "--gcs-port", str(ports.gcs),
                                           "--home", str(home.lat_e7), str(home.lon_e7), str(home.alt_m),
                                           "--separation", *map(str, s.separation_ned_m),

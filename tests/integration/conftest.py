@@ -1,8 +1,8 @@
 """Shared fixtures of the SITL integration tests: free port offsets, launching ``slung sitl`` as
 a real subprocess, and a process-group killer that guarantees no orphans and no bound ports.
 
-``slung sitl --port-offset N`` uses TCP 4560+N+i (simulator), UDP 18570+N+i (autopilots), UDP
-14550+N (ground station) and TCP 7450+10N+j, j = 0..4 (Zenoh) (contract/ports.py Ports).
+``slung sitl --port-offset N`` uses TCP 4560+N+i (simulator), UDP 18570+N+i and 14580+N+i
+(autopilots), UDP 14550+N (ground station), 14540+N+i (API clients) and TCP 7450+10N+j, j = 0..4 (Zenoh) (contract/ports.py Ports).
 An offset is used only when every one of these ports is free (``ground_station.sitl.supervision.busy_ports``,
 which binds them as the servers do). Each launcher is started in a new session
 (``start_new_session``): it and all five children share one process group, which the fixture
@@ -66,6 +66,10 @@ def free_offset() -> int:
     for _ in range(200):
         off = random.randrange(*OFFSET_RANGE)
         if any(abs(off - u) < 2 for u in _used_offsets):  # sim ports of N and N+1 overlap
+            continue
+        # the API link sends to 14540+N+i: GCS 14550+M of another run at |N - M| = 10, its API
+        # socket 14580+M at 40 (ports a run sends to but does not bind are not in busy_ports)
+        if any(abs(abs(off - u) - d) < 2 for u in _used_offsets for d in (10, 40)):
             continue
         if not busy_ports(Ports(off)):
             _used_offsets.add(off)

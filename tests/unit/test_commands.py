@@ -124,11 +124,17 @@ def test_every_param_a_command_reads_must_be_finite():
         result, action, texts = cmd(h, mavlink.MAV_CMD_DO_SET_MODE, *p)
         assert (result, action) == (DENIED, None) and field in texts[0].text, (p, texts[0].text)
     F = mavlink.MAV_CMD_INJECT_FAILURE
-    for k in range(5):
+    for k in range(4):
         p = [101.0, 5.0, 2.0, 0.1, 0.0]
         p[k] = NAN
         result, action, texts = cmd(h, F, *p, t_s=1.0)
         assert (result, action) == (DENIED, None) and f"param{k + 1}" in texts[0].text
+    # NaN where the command has a default means that default (common.xml): param5 NaN = now;
+    # param4 is read only by SLOW (MAVSDK's failure plugin sends NaN in params 4-7 for OFF)
+    result, action, _ = cmd(h, F, 101.0, 5.0, 2.0, 0.1, NAN, t_s=1.0)
+    assert result == ACCEPTED and abs(action.activation_time_s - 1.0) < 1e-12 and action.speed_loss == 0.1
+    result, action, _ = cmd(h, F, 101.0, 1.0, 2.0, NAN, NAN, NAN, NAN, t_s=1.0)
+    assert result == ACCEPTED and action.speed_loss == 1.0 and action.motor == 2
     # unused params may be NaN (MAVSDK sends NaN for them)
     assert cmd(h, F, 101.0, 5.0, 2.0, 0.1, 0.0, NAN, NAN)[0] == ACCEPTED
     assert cmd(h, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, NAN)[0] == DENIED
