@@ -275,6 +275,8 @@ class Node:
             self.missions.retry_timeout_s = float(value)
         elif name == "MIS_RETRY_MAX":
             self.missions.max_retries = int(value)
+        elif name.startswith("BAT1_"):
+            self.battery.set_param(name, value)
         elif name == "MPC_USE_HTE":
             self.ap.use_hover_thrust_estimate(value > 0.5)
             self.log(f"MPC_USE_HTE = {value:g}: the thrust conversion "

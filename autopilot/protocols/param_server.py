@@ -3,8 +3,9 @@
 Serves the union of the topic tables (``nominal.PARAMS``: vehicle, formation and L1 gains;
 ``control_params.PARAMS``: flight control; ``estimator_params.PARAMS``: EKF) plus this module's
 own table (mission, failure injection and link settings), https://mavlink.io/en/services/parameter.html:
-* PARAM_REQUEST_LIST -> one PARAM_VALUE per parameter (MAV_PARAM_TYPE_REAL32, index in the
-  alphabetical order PX4 uses, count), paced as PX4 paces it: :meth:`ParamServer.tick` sends
+* PARAM_REQUEST_LIST -> one PARAM_VALUE per parameter (its type as PX4 gives it: INT32 for
+  the integer and boolean ones, :data:`INTEGER_PARAMS`, REAL32 for the rest; INT32 values
+  encoded bytewise, ``contract.param_encoding``; index in the alphabetical order PX4 uses, count), paced as PX4 paces it: :meth:`ParamServer.tick` sends
   at most :data:`LIST_VALUES_PER_TICK` values per call (one call per formation step: 1000
   values per second of simulation time); a sender has at most one list in flight (a repeated
   request restarts it), at most :data:`MAX_LISTS` senders at once;
@@ -17,6 +18,8 @@ own table (mission, failure injection and link settings), https://mavlink.io/en/
   when changed in flight (READ_ONLY: it is read once at start, set it with ``--param``; the
   ones that act are :data:`RUNTIME_PARAMS`); an unsigned PARAM_SET while MAVLink signing is on
   (PERMISSION_DENIED). A served parameter that is echoed is a parameter that acts.
+A PARAM_SET's value is read by its param_type (INT32: bytewise, as PX4; a REAL32 PARAM_SET of
+an integer parameter is taken as the number it holds, as MAVProxy and older tools send it).
 Values travel as float32: the range check is done in float32, so a GCS echoing the float32 of
 a bound is accepted (and the bound stored).
 """
@@ -34,6 +37,7 @@ from autopilot.estimation import battery, estimator_params, hover_thrust
 from autopilot import nominal
 from autopilot.protocols.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S, statustext
 from autopilot.params import ParamSpec, table
+from contract.param_encoding import decode, encode
 
 PARAMS = table(
     ParamSpec("SYS_FAILURE_EN", 0.0, "-", 0.0, 1.0,
@@ -68,7 +72,9 @@ RUNTIME_PARAMS = frozenset({
     "MPC_USE_HTE",  # autopilot_node: VehicleAutopilot.use_hover_thrust_estimate
     "MIS_WP_TOUT", "MIS_ACC_RAD", "MIS_ACC_MODE", "MIS_TOUT_PAYLD",  # read at every mission start
     "MIS_RETRY_TOUT", "MIS_RETRY_MAX",  # autopilot_node: MissionProtocol.retry_timeout_s / max_retries
+    "BAT1_V_CHARGED", "BAT1_V_EMPTY", "BAT1_ETA",  # autopilot_node: BatteryModel.set_param
 })
+PARAM_ERROR_TYPE_MISMATCH = 7  # MAV_PARAM_ERROR_TYPE_MISMATCH (common.xml; newer than this pymavlink)
 LIST_VALUES_PER_TICK = 10  # PARAM_VALUEs of running lists per tick (all senders together)
 MAX_LISTS = 4  # senders with a PARAM_REQUEST_LIST in flight at once
 TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, hover_thrust.PARAMS, battery.PARAMS, PARAMS)
@@ -131,10 +137,16 @@ class ParamServer:
         return min(max(v, spec.minimum), spec.maximum)
 
     # --- protocol ---
+    @staticmethod
+    def param_type(name: str) -> int:
+        """MAV_PARAM_TYPE of ``name`` as PX4 declares such a parameter: INT32 or REAL32."""
+        return mavlink.MAV_PARAM_TYPE_INT32 if name in INTEGER_PARAMS else mavlink.MAV_PARAM_TYPE_REAL32
+
     def param_value(self, name: str):
-        """PARAM_VALUE for ``name`` (REAL32, with index and count)."""
-        return mavlink.MAVLink_param_value_message(name.encode("ascii"), self.values[name],
-                                                   mavlink.MAV_PARAM_TYPE_REAL32, len(self.names), self._index[name])
+        """PARAM_VALUE for ``name`` (its type, bytewise-encoded value, index and count)."""
+        ptype = self.param_type(name)
+        return mavlink.MAVLink_param_value_message(name.encode("ascii"), encode(self.values[name], ptype),
+                                                   ptype, len(self.names), self._index[name])
 
     def _error(self, msg, name: str, error: int, why: str) -> list:
         self._log.append(f"PARAM_SET {name!r} from {(msg.get_srcSystem(), msg.get_srcComponent())} refused: {why}")
@@ -176,10 +188,14 @@ class ParamServer:
             if self.runtime is not None and name not in self.runtime:
                 return self._error(msg, name, mavlink.MAV_PARAM_ERROR_READ_ONLY,
                                    f"{name}: read at start only (--param)")
-            if msg.param_type != mavlink.MAV_PARAM_TYPE_REAL32:
-                self._log.append(f"PARAM_SET {name}: param_type {msg.param_type} read as REAL32 (all are REAL32)")
+            if msg.param_type not in (mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32):
+                return self._error(msg, name, PARAM_ERROR_TYPE_MISMATCH,
+                                   f"{name}: type {msg.param_type}, use {'INT32' if name in INTEGER_PARAMS else 'REAL32'}")
+            value = decode(msg.param_value, msg.param_type)
+            if msg.param_type == mavlink.MAV_PARAM_TYPE_INT32 and name not in INTEGER_PARAMS:
+                return self._error(msg, name, PARAM_ERROR_TYPE_MISMATCH, f"{name} is REAL32, not INT32")
             try:
-                self.set(name, float(msg.param_value))
+                self.set(name, value)
             except ValueError as e:
                 self._log.append(f"PARAM_SET refused, value unchanged: {e}")
                 spec = self.specs[name]

@@ -13,6 +13,8 @@ import math
 import sys
 import time
 
+import numpy as np
+
 from contract.ports import GCS_PORT
 from contract.signing import SigningKeyError, read_key_file, write_key_file
 from ground_station.client.mavlink_client import GcsError, GroundStation
@@ -111,6 +113,46 @@ def arm(a) -> int:
 
 def disarm(a) -> int:
     return _each(a, lambda gs, v: gs.disarm(v, force=a.force), "disarm")
+
+
+def _type_name(param_type: int) -> str:
+    return {6: "INT32", 9: "REAL32"}.get(param_type, str(param_type))  # MAV_PARAM_TYPE
+
+
+def _value_text(value: float, param_type: int) -> str:
+    return f"{int(value)}" if param_type == 6 else f"{value:.7g}"
+
+
+def param(a) -> int:
+    """``param get NAME`` / ``param set NAME VALUE`` / ``param list [PREFIX]`` on each vehicle."""
+    if a.action in ("get", "set") and not a.name:
+        raise ValueError(f"param {a.action}: NAME is required")
+    if a.action == "set" and a.value is None:
+        raise ValueError("param set: VALUE is required (a number)")
+    if a.action == "list" and a.value is not None:
+        raise ValueError("param list: takes at most a name prefix")
+    targets = _targets(a.vehicle)
+    with _station(a) as gs:
+        gs.wait_heartbeat(targets, a.timeout)
+        for v in targets:
+            if a.action == "get":
+                value, ptype = gs.param_read(v, a.name)
+                print(f"vehicle {v}: {a.name} = {_value_text(value, ptype)} ({_type_name(ptype)})")
+            elif a.action == "set":
+                _, ptype = gs.param_read(v, a.name)
+                got = gs.param_set(v, a.name, a.value, ptype)
+                sent = float(round(a.value)) if ptype == 6 else float(np.float32(a.value))  # what the wire holds
+                if got != sent:  # PX4's refusal: the old value echoed, the reason in a STATUSTEXT
+                    raise GcsError(f"vehicle {v}: {a.name} refused, still {_value_text(got, ptype)} "
+                                   f"({gs.vehicles[v].statustext[-1][1] if gs.vehicles[v].statustext else 'no reason'})")
+                print(f"vehicle {v}: {a.name} = {_value_text(got, ptype)} ({_type_name(ptype)})")
+            else:
+                values = gs.param_list(v)
+                for name in sorted(values):
+                    if a.name is None or name.startswith(a.name):
+                        value, ptype = values[name]
+                        print(f"vehicle {v}: {name} = {_value_text(value, ptype)} ({_type_name(ptype)})")
+    return 0
 
 
 def inject_failure(a) -> int:
@@ -274,6 +316,10 @@ def add_gcs_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--announce", action="append", metavar="HOST:PORT",
                    help="send a heartbeat to this vehicle address first (repeatable): vehicles that send their "
                         "telemetry to another ground station then answer this one too")
+    p = add("param", param, "the parameter protocol: param get NAME | set NAME VALUE | list [PREFIX]")
+    p.add_argument("action", choices=("get", "set", "list"))
+    p.add_argument("name", nargs="?", default=None, help="parameter name (list: a prefix, e.g. MC_)")
+    p.add_argument("value", nargs="?", type=float, default=None, help="set: the new value")
     p = add("status", status, "live formation status (positions, errors, swing, mission, links)", vehicle=False)
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     p.add_argument("--scenario", default="tc1", help="scenario for gamma_bar and waypoints (default tc1)")

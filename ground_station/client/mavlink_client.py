@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 from contract.hil import CMD_INJECT_FAILURE, FAILURE_SLOW, FAILURE_UNIT_SYSTEM_MOTOR
+from contract.param_encoding import decode, encode
 from contract.ports import GCS_PORT, HOST, VEHICLE_PORT_BASE
 from contract.signing import UNSIGNED_ALLOWED, LinkSigning
 from ground_station.missions.mission_io import MissionItem
@@ -514,19 +515,53 @@ class GroundStation:
                                      (FAILURE_UNIT_SYSTEM_MOTOR, FAILURE_TYPE_SLOW, motor, loss, at_s), **kw)
 
     # --- parameter protocol ---
-    def param_set(self, sysid: int, name: str, value: float, param_type: int = mavlink.MAV_PARAM_TYPE_REAL32,
+    def param_set(self, sysid: int, name: str, value: float, param_type: int | None = mavlink.MAV_PARAM_TYPE_REAL32,
                   timeout_s: float = MISSION_TIMEOUT_S, retries: int = MISSION_RETRIES) -> float:
-        """PARAM_SET until the PARAM_VALUE echo; returns the value the vehicle reports."""
-        msg = self._mav.param_set_encode(sysid, AUTOPILOT_COMPID, _param_id(name), float(value), param_type)
-        return self._param_exchange(sysid, msg, name, timeout_s, retries, "PARAM_SET")
+        """PARAM_SET until the PARAM_VALUE echo; returns the value the vehicle reports (decoded by
+        its type). ``param_type`` None: the vehicle's own type of ``name`` (read first; INT32 is
+        sent bytewise, as PX4 expects); REAL32 (default): the number itself, which this vehicle
+        also takes for an INT32 parameter."""
+        if param_type is None:
+            param_type = self.param_read(sysid, name, timeout_s, retries)[1]
+        msg = self._mav.param_set_encode(sysid, AUTOPILOT_COMPID, _param_id(name), encode(value, param_type),
+                                         param_type)
+        return self._param_exchange(sysid, msg, name, timeout_s, retries, "PARAM_SET")[0]
 
     def param_get(self, sysid: int, name: str, timeout_s: float = MISSION_TIMEOUT_S,
                   retries: int = MISSION_RETRIES) -> float:
-        """PARAM_REQUEST_READ by name; returns PARAM_VALUE.param_value."""
+        """PARAM_REQUEST_READ by name; returns the value PARAM_VALUE carries (decoded by its type)."""
+        return self.param_read(sysid, name, timeout_s, retries)[0]
+
+    def param_read(self, sysid: int, name: str, timeout_s: float = MISSION_TIMEOUT_S,
+                   retries: int = MISSION_RETRIES) -> tuple[float, int]:
+        """PARAM_REQUEST_READ by name; returns (value, MAV_PARAM_TYPE)."""
         msg = self._mav.param_request_read_encode(sysid, AUTOPILOT_COMPID, _param_id(name), -1)
         return self._param_exchange(sysid, msg, name, timeout_s, retries, "PARAM_REQUEST_READ")
 
-    def _param_exchange(self, sysid, msg, name, timeout_s, retries, what) -> float:
+    def param_list(self, sysid: int, timeout_s: float = 10.0) -> dict[str, tuple[float, int]]:
+        """PARAM_REQUEST_LIST, then PARAM_REQUEST_READ by index for any index missing when the
+        list went quiet (as QGroundControl does); {name: (value, MAV_PARAM_TYPE)}."""
+        self.send(sysid, self._mav.param_request_list_encode(sysid, AUTOPILOT_COMPID))
+        got: dict[int, tuple[str, float, int]] = {}
+        count = None
+        deadline = time.monotonic() + timeout_s
+        quiet_since = time.monotonic()
+        while time.monotonic() < deadline:
+            for m in self.poll(0.05):
+                if m.get_srcSystem() == sysid and m.get_type() == "PARAM_VALUE":
+                    count = m.param_count
+                    got[m.param_index] = (m.param_id, decode(m.param_value, m.param_type), m.param_type)
+                    quiet_since = time.monotonic()
+            if count is not None and len(got) >= count:
+                return {n: (v, t) for n, v, t in got.values()}
+            if count is not None and time.monotonic() - quiet_since > 0.5:
+                for k in [k for k in range(count) if k not in got][:10]:
+                    self.send(sysid, self._mav.param_request_read_encode(sysid, AUTOPILOT_COMPID, b"", k))
+                quiet_since = time.monotonic()
+        raise GcsTimeout(f"vehicle {sysid}: parameter list incomplete after {timeout_s:g} s "
+                         f"({len(got)} of {count if count is not None else '?'}){self._refusals()}")
+
+    def _param_exchange(self, sysid, msg, name, timeout_s, retries, what) -> tuple[float, int]:
         for _ in range(retries + 1):
             self.send(sysid, msg)
             m = self._wait(sysid, lambda m: m.get_type() in ("PARAM_VALUE", "PARAM_ERROR") and m.param_id == name,
@@ -537,7 +572,7 @@ class GroundStation:
                 raise ParamRefused(f"vehicle {sysid}: {what} {name} refused: "
                                    f"{enum_name('MAV_PARAM_ERROR', m.error)}{why}", m.error)
             if m is not None:
-                return float(m.param_value)
+                return decode(m.param_value, m.param_type), m.param_type  # INT32: bytewise, as PX4
         raise GcsTimeout(f"vehicle {sysid}: {what} {name}: no PARAM_VALUE after {retries} retries of {timeout_s:g} s"
                          f"{self._refusals()}")
 

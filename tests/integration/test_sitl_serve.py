@@ -31,6 +31,7 @@ from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
 from ground_station.missions.mission_build import default_home, ned_to_item_position  # noqa: E402
 from ground_station.missions.mission_io import Mission, MissionItem, read_mission, write_mission  # noqa: E402
+from contract.param_encoding import decode  # noqa: E402
 from tests.integration.conftest import SitlRun, free_offset  # noqa: E402
 
 pytestmark = pytest.mark.integration
@@ -133,7 +134,7 @@ class PlainGcs:
                                                        mav.MAV_PARAM_TYPE_REAL32))
         m = self.recv(sysid, "PARAM_VALUE", 5.0, cond=lambda m: m.param_id == name)
         assert m is not None, f"vehicle {sysid}: no PARAM_VALUE {name}"
-        return m.param_value
+        return decode(m.param_value, m.param_type)  # PX4's bytewise encoding of INT32 parameters
 
 
 @pytest.fixture

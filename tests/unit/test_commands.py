@@ -132,7 +132,7 @@ def test_every_param_a_command_reads_must_be_finite():
     # NaN where the command has a default means that default (common.xml): param5 NaN = now;
     # param4 is read only by SLOW (MAVSDK's failure plugin sends NaN in params 4-7 for OFF)
     result, action, _ = cmd(h, F, 101.0, 5.0, 2.0, 0.1, NAN, t_s=1.0)
-    assert result == ACCEPTED and abs(action.activation_time_s - 1.0) < 1e-12 and action.speed_loss == 0.1
+    assert result == ACCEPTED and abs(action.activation_time_s - 1.0) < 1e-12 and abs(action.speed_loss - 0.1) < 1e-7
     result, action, _ = cmd(h, F, 101.0, 1.0, 2.0, NAN, NAN, NAN, NAN, t_s=1.0)
     assert result == ACCEPTED and action.speed_loss == 1.0 and action.motor == 2
     # unused params may be NaN (MAVSDK sends NaN for them)

@@ -7,10 +7,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.control import control_params
 
-from autopilot.estimation import estimator_params, hover_thrust
+from autopilot.estimation import battery, estimator_params, hover_thrust
 
 from autopilot import nominal
-from autopilot.protocols.param_server import LIST_VALUES_PER_TICK, MAX_LISTS, PARAMS, RUNTIME_PARAMS, ParamServer
+from autopilot.protocols.param_server import (INTEGER_PARAMS, LIST_VALUES_PER_TICK, MAX_LISTS, PARAMS, RUNTIME_PARAMS,
+                                              ParamServer)
+from contract.param_encoding import decode
 from autopilot.params import ParamSpec, table
 
 pytestmark = pytest.mark.unit
@@ -44,7 +46,7 @@ def param_set(name, value, ptype=mavlink.MAV_PARAM_TYPE_REAL32):
 def test_list_serves_the_union_with_index_and_count():
     server = ParamServer()
     n_expected = (len(nominal.PARAMS) + len(control_params.PARAMS) + len(estimator_params.PARAMS)
-                  + len(hover_thrust.PARAMS) + len(PARAMS))
+                  + len(hover_thrust.PARAMS) + len(battery.PARAMS) + len(PARAMS))
     assert send(server, mavlink.MAVLink_param_request_list_message(1, 1)) == []  # paced: tick() sends
     sent, ticks = drain(server)
     replies = [m for _, m in sent]
@@ -53,10 +55,14 @@ def test_list_serves_the_union_with_index_and_count():
     assert len(replies) == n_expected  # every parameter once: the tables share no name
     assert [r.param_index for r in replies] == list(range(n_expected))
     assert {r.param_count for r in replies} == {n_expected}
-    assert {r.param_type for r in replies} == {mavlink.MAV_PARAM_TYPE_REAL32}
+    # PX4's types: INT32 for the integer and boolean parameters (SYS_FAILURE_EN is INT32 in PX4's
+    # parameter file), REAL32 for the rest; INT32 values bytewise (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+    assert {r.param_id for r in replies if r.param_type == mavlink.MAV_PARAM_TYPE_INT32} == set(INTEGER_PARAMS)
+    assert {r.param_type for r in replies} == {mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32}
     names = [r.param_id for r in replies]
     assert names == sorted(names)  # PX4's alphabetical order
-    by_name = {r.param_id: r.param_value for r in replies}
+    by_name = {r.param_id: decode(r.param_value, r.param_type) for r in replies}
+    assert by_name["MIS_RETRY_MAX"] == 20.0 and by_name["FORM_SP_DELAY"] == 1.0  # the integers, decoded
     # the defaults, as float32 (PARAM_VALUE's field type)
     assert by_name["FORM_KDELTA_X"] == np.float32(nominal.PARAMS["FORM_KDELTA_X"].default)
     assert by_name["MC_ROLL_P"] == np.float32(control_params.PARAMS["MC_ROLL_P"].default)
@@ -130,7 +136,8 @@ def test_a_parameter_read_only_at_start_is_refused_in_flight():
     assert "start" in r[1].text and server.get("FORM_KEPS_Y") == nominal.PARAMS["FORM_KEPS_Y"].default and seen == []
     assert RUNTIME_PARAMS <= set(server.names)  # every runtime name is served
     r = send(server, param_set("MPC_USE_HTE", 1.0))  # one that acts (autopilot_node applies it)
-    assert [m.get_type() for m in r] == ["PARAM_VALUE"] and r[0].param_value == 1.0 and seen == ["MPC_USE_HTE"]
+    assert [m.get_type() for m in r] == ["PARAM_VALUE"] and decode(r[0].param_value, r[0].param_type) == 1.0
+    assert r[0].param_type == mavlink.MAV_PARAM_TYPE_INT32 and seen == ["MPC_USE_HTE"]
 
 
 def test_unsigned_param_set_is_refused():
