@@ -184,6 +184,9 @@ def position_hold_setpoint(a_trim, kp: float, kd: float, r_hold, r, v, v_ref=Non
     return a_trim + kp * (r_hold - r) - kd * dv
 
 
+LIVE_CONTROL_PARAMS = frozenset(CONTROL_PARAMS) - {"MC_RATE_HZ"}  # VehicleAutopilot.set_control_params
+
+
 def vehicle_options(values: dict) -> dict:
     """VehicleAutopilot's keyword options from parameter values by name (the served tables'
     union, e.g. ``ParamServer.values`` or ``--param``): each table's names go to its core."""
@@ -356,6 +359,22 @@ class VehicleAutopilot:
                                        inn.u_max, inn.lag_gain, inn.rotor_tau, omega_max, controls,
                                        self.hte_state, self.hte_cfg, int(est.initialised))
         return self.rotor_cmd
+
+    def set_control_params(self, overrides: dict) -> None:
+        """Control gains and limits changed in flight (``LIVE_CONTROL_PARAMS``; PX4's controllers
+        take them at their next parameter update): the attitude and rate configurations and the
+        acceleration chain's tilt and thrust limits are rewritten in place in the control block;
+        integrators, filters and the allocation keep their state. ``overrides``: control
+        parameters by name (the others keep their defaults)."""
+        from autopilot.control import control_params as cp
+        v = cp.values({k: x for k, x in overrides.items() if k in cp.PARAMS})
+        inn = self.inner
+        inn.att_cfg[...] = cp.attitude_config(v)
+        inn.rate_cfg[...] = cp.rate_config(v)
+        acc = cp.accel_config(v)
+        for k in (cp.AC_TILT, cp.AC_TMIN, cp.AC_TMAX):
+            inn.acc_cfg[k] = acc[k]
+        inn.lag_gain = v["MC_LAG_COMP"]
 
     def use_hover_thrust_estimate(self, on: bool) -> None:
         """MPC_USE_HTE in flight: the thrust conversion takes (or stops taking) the estimate in use."""

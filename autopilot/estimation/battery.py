@@ -7,17 +7,19 @@ motors' and controllers' losses. The pack is BAT1_N_CELLS LiPo cells in series w
 BAT1_CAPACITY; its open-circuit voltage falls linearly from BAT1_V_CHARGED to BAT1_V_EMPTY
 per cell with the charge used, which is the inverse of PX4's voltage-based state of charge
 (``battery.cpp``, BAT1_V_CHARGED / BAT1_V_EMPTY, PX4's defaults 4.05 V / 3.6 V). No internal
-resistance, no temperature. The capacity is a parameter: the paper gives none (a 70 kg
-octarotor of this class flies ~4 kWh packs: 12S, 88 Ah, ~40 min hover at ~6 kW).
+resistance, no temperature. The capacity is a parameter: the paper gives none. The defaults
+are a heavy-lift pack of this class: 24S (~90 V, so that the ~14 kW of shaft power of a 70 kg
+octarotor carrying half of the 100 kg load, ~190 A, fits BATTERY_STATUS's current field of at
+most 327.67 A) and 44 Ah (~3.9 kWh, ~14 min of that hover).
 """
 from __future__ import annotations
 
 from autopilot.params import ParamSpec, defaults, table
 
 PARAMS = table(
-    ParamSpec("BAT1_CAPACITY", 88_000.0, "mAh", 1_000.0, 1_000_000.0,
+    ParamSpec("BAT1_CAPACITY", 44_000.0, "mAh", 1_000.0, 1_000_000.0,
               "battery capacity (PX4 BAT1_CAPACITY); applied at the next start"),
-    ParamSpec("BAT1_N_CELLS", 12.0, "-", 1.0, 24.0, "cells in series (PX4 BAT1_N_CELLS); applied at the next start"),
+    ParamSpec("BAT1_N_CELLS", 24.0, "-", 1.0, 32.0, "cells in series (PX4 BAT1_N_CELLS); applied at the next start"),
     ParamSpec("BAT1_V_CHARGED", 4.05, "V", 3.0, 4.5, "cell voltage when full (PX4 BAT1_V_CHARGED default)"),
     ParamSpec("BAT1_V_EMPTY", 3.6, "V", 2.5, 4.0, "cell voltage when empty (PX4 BAT1_V_EMPTY default)"),
     ParamSpec("BAT1_ETA", 0.85, "-", 0.1, 1.0,

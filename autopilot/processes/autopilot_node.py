@@ -64,7 +64,8 @@ from autopilot.protocols.mission_protocol import MissionProtocol, MissionSetCurr
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
 from autopilot.protocols.param_server import ParamServer  # noqa: E402
 from autopilot.params import parse_assignments  # noqa: E402
-from autopilot.control.vehicle import VehicleAutopilot, position_hold_setpoint, vehicle_options  # noqa: E402
+from autopilot.control.vehicle import (LIVE_CONTROL_PARAMS, VehicleAutopilot, position_hold_setpoint,  # noqa: E402
+                                       vehicle_options)
 from autopilot.links.zenoh_link import AHEAD_USEC, ZenohLink, declare_alive, wait_alive  # noqa: E402
 
 SENSOR_ID = hil.SENSOR.id
@@ -275,6 +276,9 @@ class Node:
             self.missions.retry_timeout_s = float(value)
         elif name == "MIS_RETRY_MAX":
             self.missions.max_retries = int(value)
+        elif name in LIVE_CONTROL_PARAMS:
+            self.ap.set_control_params(self.params.values)
+            self.log(f"{name} = {value:g}: applied to the control chain")
         elif name.startswith("BAT1_"):
             self.battery.set_param(name, value)
         elif name == "MPC_USE_HTE":

@@ -275,7 +275,14 @@ def battery_status(b: dict | None):
     if not b:
         return mavlink.MAVLink_battery_status_message(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
                                                       32767, cells, -1, -1, -1, -1)
-    cells[0] = _clamp_int(b["voltage_v"] * 1000.0, 0, 65534)  # the pack's voltage in cell 1 (PX4 does the same)
+    # no cell voltages: the pack's voltage in the first fields, 65534 mV each, the rest in the next
+    # (PX4's BATTERY_STATUS stream does the same for packs over 65.5 V; readers sum up to UINT16_MAX)
+    left = _clamp_int(b["voltage_v"] * 1000.0, 0, 65534 * 10)
+    for k in range(10):
+        cells[k] = min(left, 65534)
+        left -= cells[k]
+        if left <= 0:
+            break
     return mavlink.MAVLink_battery_status_message(
         0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
         _clamp_int(b["current_a"] * 100.0, 0, 32767), _clamp_int(b["consumed_mah"], 0, 2 ** 31 - 1),

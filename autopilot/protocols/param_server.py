@@ -73,7 +73,9 @@ RUNTIME_PARAMS = frozenset({
     "MIS_WP_TOUT", "MIS_ACC_RAD", "MIS_ACC_MODE", "MIS_TOUT_PAYLD",  # read at every mission start
     "MIS_RETRY_TOUT", "MIS_RETRY_MAX",  # autopilot_node: MissionProtocol.retry_timeout_s / max_retries
     "BAT1_V_CHARGED", "BAT1_V_EMPTY", "BAT1_ETA",  # autopilot_node: BatteryModel.set_param
-})
+}) | frozenset(control_params.PARAMS) - {"MC_RATE_HZ"}  # autopilot_node: VehicleAutopilot.set_control_params
+# (control.vehicle.LIVE_CONTROL_PARAMS: every gain and limit of the attitude, rate and thrust chain;
+# MC_RATE_HZ is the inner loop's structure, read at start)
 PARAM_ERROR_TYPE_MISMATCH = 7  # MAV_PARAM_ERROR_TYPE_MISMATCH (common.xml; newer than this pymavlink)
 LIST_VALUES_PER_TICK = 10  # PARAM_VALUEs of running lists per tick (all senders together)
 MAX_LISTS = 4  # senders with a PARAM_REQUEST_LIST in flight at once
