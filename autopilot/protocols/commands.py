@@ -49,8 +49,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from autopilot.protocols.message_requests import MSG_ID_PROTOCOL_VERSION, STREAMS
-from autopilot.protocols.mission_protocol import statustext
+from autopilot.protocols.message_requests import MSG_ID_PROTOCOL_VERSION, STREAMS, statustext
 from contract.hil import CMD_INJECT_FAILURE, FAILURE_UNIT_SYSTEM_MOTOR, SIM_COMPONENT
 from contract.timing import PERIOD_USEC
 

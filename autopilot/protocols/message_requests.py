@@ -306,6 +306,12 @@ def estimator_status(t_us: int, e: dict):
         float(math.sqrt(max(0.0, var[3] + var[4]))), float(math.sqrt(max(0.0, var[5]))))
 
 
+def statustext(severity: int, text: str):
+    """One STATUSTEXT with the whole text (the GCS link sends a text over 50 characters as
+    MAVLink 2 chunks; a packer that is not the link's keeps the first 50)."""
+    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace"), 0, 0)
+
+
 def timesync_reply(msg, t_us: int):
     """PX4's answer to a TIMESYNC request (tc1 == 0): tc1 = our time [ns], ts1 echoed; None
     for a TIMESYNC that is itself a reply (tc1 != 0: PX4 uses it to estimate its offset)."""

@@ -35,7 +35,8 @@ from autopilot.control import control_params
 from autopilot.estimation import battery, estimator_params, hover_thrust
 
 from autopilot import nominal
-from autopilot.protocols.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S, statustext
+from autopilot.protocols.message_requests import statustext  # whole texts: the link chunks them
+from autopilot.protocols.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S
 from autopilot.params import ParamSpec, table
 from contract.param_encoding import decode, encode
 

@@ -320,7 +320,8 @@ def test_a_control_parameter_set_in_flight_changes_the_loop(served):
 
 
 def test_ctrl_c_ends_the_served_run(served):
-    run, _ = served
+    run, early = served
+    early.close()  # the ground station goes too: then none of the run's ports may be left bound
     os.killpg(run.pgid, signal.SIGINT)
     assert run.wait(120.0) == 0
     run.assert_clean()
