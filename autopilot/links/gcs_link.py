@@ -114,13 +114,14 @@ class GcsLink:
             self._api_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             try:
                 self._api_sock.bind(tuple(api[0]))
-            except OSError as e:
+            except OSError as e:  # as a PX4 mavlink instance that cannot start: the GCS link goes on
                 self._api_sock.close()
-                self._sock.close()
-                raise OSError(f"[autopilot {self.instance}] cannot bind the API link to {api[0]}: {e}") from None
-            self._api_sock.setblocking(False)
-            self.api_address = self._api_sock.getsockname()
-            self.api_target = (str(api[1][0]), int(api[1][1]), API)
+                self._api_sock = None
+                self.log(f"API link not started: cannot bind {api[0][0]}:{api[0][1]} ({e}); the GCS link serves alone")
+            else:
+                self._api_sock.setblocking(False)
+                self.api_address = self._api_sock.getsockname()
+                self.api_target = (str(api[1][0]), int(api[1][1]), API)
         self.source = MessageSource(self.sysid, self.home)
         self.last_status: VehicleStatus | None = None
         self.commands.can_send = lambda msg_id: self.source.available(msg_id, self.last_status)

@@ -157,12 +157,15 @@ class VehicleStatus:
 class GroundStation:
     """A MAVLink ground station on UDP ``host:port`` (port 0: any free port, see ``.port``).
 
+    announce: send a HEARTBEAT each second to every vehicle :meth:`wait_heartbeat` waits for
+    (default: when ``port`` is 0), so that vehicles streaming elsewhere answer this station too.
+
     signing_key: 32 bytes (``contract.signing.read_key_file``) to sign and check (None: off)."""
 
     def __init__(self, port: int = GCS_PORT, host: str = GCS_HOST, sysid: int = GCS_SYSID,
                  compid: int = GCS_COMPID, vehicle_host: str = "127.0.0.1",
                  vehicle_port_base: int = VEHICLE_PORT_BASE, heartbeat: bool = True,
-                 signing_key: bytes | None = None, signing_link_id: int | None = None):
+                 signing_key: bytes | None = None, signing_link_id: int | None = None, announce: bool | None = None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         # room for a few seconds of two vehicles' telemetry between two reads (each small datagram
         # costs ~1 KiB of the buffer: Linux's default ~208 KiB fills in under a second at 4x real time)
@@ -186,6 +189,9 @@ class GroundStation:
         self._heartbeat = heartbeat
         self._last_hb_sent = -math.inf
         self._last_announce = -math.inf
+        # a station not on the port the vehicles send to (port 0, a serving SITL's launcher)
+        # announces itself to each vehicle it waits for: they answer every address they hear from
+        self._announce = (port == 0) if announce is None else bool(announce)
         self.vehicles: dict[int, VehicleStatus] = {}
 
     # --- lifetime ---
@@ -337,8 +343,8 @@ class GroundStation:
             if not missing:
                 return
             now = time.monotonic()
-            if now - self._last_announce >= HEARTBEAT_PERIOD_S:  # a station on another port than
-                self._last_announce = now  # the vehicles send to: they learn it from this (PX4 does)
+            if self._announce and now - self._last_announce >= HEARTBEAT_PERIOD_S:
+                self._last_announce = now  # the vehicles learn this station from it (PX4 does the same)
                 for s in missing:
                     self.announce(self.address(s))
             if time.monotonic() >= deadline:

@@ -319,9 +319,51 @@ def test_a_control_parameter_set_in_flight_changes_the_loop(served):
     assert text is not None and "range" in text.text
 
 
+FAULT_MOTOR = 2
+
+
+def test_mavsdk_failure_plugin_injects_the_motor_fault(served):
+    """MAVSDK's param plugin sets SYS_FAILURE_EN as PX4's INT32, and its failure plugin (NaN in
+    the params it does not use) stops rotor 2 of vehicle 1: ACCEPTED, applied by the simulator
+    (its log; the truth after the run, next test)."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.failure import Failure, FailureType, FailureUnit
+    from mavsdk.plugins.param import Param
+    run, _ = served
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        assert int(sdk.add_any_connection(f"udpin://127.0.0.1:{run.ports.api(0)}")) == 0
+        deadline = time.monotonic() + 15.0
+        while not sdk.get_systems() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        system = sdk.get_systems()[0]
+        param = Param(system)
+        param.set_param_int("SYS_FAILURE_EN", 1)  # raises ParamError (e.g. WRONG_TYPE) unless accepted
+        assert param.get_param_int("SYS_FAILURE_EN") == 1
+        Failure(system).inject(FailureUnit.SYSTEM_MOTOR, FailureType.OFF, FAULT_MOTOR)  # raises unless SUCCESS
+    finally:
+        sdk.destroy()
+    m = run.wait_for(rf"fault: vehicle 1 motor {FAULT_MOTOR} deliver 0(\.0)? of the command from step (\d+)", 10.0)
+    served_fault_step.append(int(m.group(2)))
+    time.sleep(1.0)
+
+
+served_fault_step: list[int] = []
+
+
 def test_ctrl_c_ends_the_served_run(served):
     run, early = served
     early.close()  # the ground station goes too: then none of the run's ports may be left bound
     os.killpg(run.pgid, signal.SIGINT)
     assert run.wait(120.0) == 0
     run.assert_clean()
+    if served_fault_step:  # the MAVSDK fault is in the plant's truth from its step on
+        import numpy as np
+        k_fault = served_fault_step[0]
+        names = (run.out / "sim" / "truth.csv").read_text().split("\n", 1)[0].split(",")
+        tr = np.loadtxt(run.out / "sim" / "truth.csv", delimiter=",", skiprows=1)
+        c = {n: j for j, n in enumerate(names)}
+        k, health = tr[:, c["k"]], tr[:, c[f"health1_{FAULT_MOTOR}"]]
+        assert np.all(health[k < k_fault] == 1.0) and np.all(health[k >= k_fault] == 0.0)
+        late = k >= k_fault + 150  # 0.3 s after: rotor lag 0.05 s (truth.py)
+        assert late.sum() > 0 and np.all(tr[late, c[f"omega1_{FAULT_MOTOR}"]] < 0.01 * tr[late, c["omega1_1"]])
