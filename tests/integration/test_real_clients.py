@@ -88,28 +88,27 @@ class EarlyGcs:
         self.sock.sendto(msg.pack(self.mav), self.addr[sysid])
         self.mav.seq = (self.mav.seq + 1) % 256
 
-    def command(self, sysid: int, command: int, *p, use_int: bool = False):
-        """COMMAND_LONG (or COMMAND_INT) -> the COMMAND_ACK (None if none within 3 s)."""
-        p = list(p) + [0.0] * (7 - len(p))
+    def command(self, sysid: int, command: int, *p, use_int: bool = False, want=None):
+        """COMMAND_LONG (or COMMAND_INT) -> (COMMAND_ACK, the message named ``want`` or None),
+        resent every 1.5 s up to 4 times without an ACK (QGroundControl's MavCommandQueue does
+        the same: the loaded test machine may be slow to answer)."""
+        p = [float(x) for x in p] + [0.0] * (7 - len(p))
         self.drain()
         if use_int:
-            self.send(sysid, mav.MAVLink_command_int_message(sysid, 1, 0, command, 0, 0, *p[:4], int(p[4]),
-                                                             int(p[5]), p[6]))
+            msg = mav.MAVLink_command_int_message(sysid, 1, 0, command, 0, 0, *p[:4], int(p[4]), int(p[5]), p[6])
         else:
-            self.send(sysid, mav.MAVLink_command_long_message(sysid, 1, command, 0, *p))
-        return self.recv(["COMMAND_ACK"], sysid, 3.0, cond=lambda m: m.command == command)
+            msg = mav.MAVLink_command_long_message(sysid, 1, command, 0, *p)
+        ack = None
+        for _ in range(4):
+            self.send(sysid, msg)
+            ack = self.recv(["COMMAND_ACK"], sysid, 1.5, cond=lambda m: m.command == command)
+            if ack is not None:
+                break
+        return ack, (self.recv([want], sysid, 3.0) if want and ack is not None else None)
 
     def request(self, sysid: int, msg_id: int, name: str, use_int: bool = False):
         """MAV_CMD_REQUEST_MESSAGE -> (ack, message)."""
-        self.drain()
-        p = [float(msg_id)] + [0.0] * 6
-        if use_int:
-            self.send(sysid, mav.MAVLink_command_int_message(sysid, 1, 0, mav.MAV_CMD_REQUEST_MESSAGE, 0, 0,
-                                                             *p[:4], 0, 0, 0.0))
-        else:
-            self.send(sysid, mav.MAVLink_command_long_message(sysid, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, *p))
-        ack = self.recv(["COMMAND_ACK"], sysid, 3.0, cond=lambda m: m.command == mav.MAV_CMD_REQUEST_MESSAGE)
-        return ack, self.recv([name], sysid, 3.0)
+        return self.command(sysid, mav.MAV_CMD_REQUEST_MESSAGE, msg_id, use_int=use_int, want=name)
 
     def close(self) -> None:
         self.sock.close()
@@ -159,7 +158,8 @@ def test_qgroundcontrol_connection_sequence(served, sysid):
     assert (av.flight_sw_version >> 24, (av.flight_sw_version >> 16) & 0xFF, (av.flight_sw_version >> 8) & 0xFF) \
         == (0, 1, 0)  # pyproject.toml's 0.1.0
     assert av.uid & 0xFF == sysid and av.uid >> 8 != 0  # one uid per vehicle
-    assert g.command(sysid, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES).result == mav.MAV_RESULT_ACCEPTED
+    ack, av2 = g.command(sysid, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, want="AUTOPILOT_VERSION")
+    assert ack.result == mav.MAV_RESULT_ACCEPTED and av2.capabilities == CAPABILITIES
     # 2. PROTOCOL_VERSION: MAVLink 2 (PX4: version 200, min 100, max 200)
     ack, pv = g.request(sysid, MSG_ID_PROTOCOL_VERSION, "PROTOCOL_VERSION")
     assert ack.result == mav.MAV_RESULT_ACCEPTED and (pv.version, pv.min_version, pv.max_version) == (200, 100, 200)
@@ -217,10 +217,9 @@ def test_px4_streams_and_requests(served, sysid):
     ack, v = g.request(sysid, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION, "AUTOPILOT_VERSION", use_int=True)
     assert ack.result == mav.MAV_RESULT_ACCEPTED and v is not None
     # GET_MESSAGE_INTERVAL -> MESSAGE_INTERVAL (us; -1 not streamed; 0 unknown), as PX4
-    ack = g.command(sysid, mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE)
-    mi = g.recv(["MESSAGE_INTERVAL"], sysid, 3.0)
+    ack, mi = g.command(sysid, mav.MAV_CMD_GET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ATTITUDE, want="MESSAGE_INTERVAL")
     assert ack.result == mav.MAV_RESULT_ACCEPTED and (mi.message_id, mi.interval_us) == (30, 100_000)
-    assert g.command(sysid, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_HOME_POSITION, 1e6).result \
+    assert g.command(sysid, mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_HOME_POSITION, 1e6)[0].result \
         == mav.MAV_RESULT_ACCEPTED  # MAVSDK's way to ask for HOME_POSITION
     # TIMESYNC: tc1 = the vehicle's time [ns] (simulation time here), ts1 echoed
     g.drain()
@@ -229,7 +228,7 @@ def test_px4_streams_and_requests(served, sysid):
     t_ms = g.recv(["ATTITUDE"], sysid, 2.0).time_boot_ms
     assert ts is not None and abs(ts.tc1 * 1e-6 - t_ms) < 2000.0
     # a message it cannot send: DENIED with the reason
-    ack = g.command(sysid, mav.MAV_CMD_REQUEST_MESSAGE, 999)
+    ack, _ = g.command(sysid, mav.MAV_CMD_REQUEST_MESSAGE, 999)
     assert ack.result == mav.MAV_RESULT_DENIED
 
 
@@ -288,9 +287,14 @@ def test_mavproxy_fetches_the_parameters(served, tmp_path):
 
 
 def _param_set(g: EarlyGcs, sysid: int, name: str, value: float):
+    """PARAM_SET until the PARAM_VALUE (resent every 1.5 s, 4 tries, as ground stations do)."""
     g.drain()
-    g.send(sysid, mav.MAVLink_param_set_message(sysid, 1, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32))
-    return g.recv(["PARAM_VALUE"], sysid, 3.0, cond=lambda m: m.param_id == name)
+    for _ in range(4):
+        g.send(sysid, mav.MAVLink_param_set_message(sysid, 1, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32))
+        pv = g.recv(["PARAM_VALUE"], sysid, 1.5, cond=lambda m: m.param_id == name)
+        if pv is not None:
+            return pv
+    return None
 
 
 def test_a_control_parameter_set_in_flight_changes_the_loop(served):
@@ -298,15 +302,18 @@ def test_a_control_parameter_set_in_flight_changes_the_loop(served):
     at 25 % of the rotors' maximum, below the ~33 % hover needs, sinks the vehicle); out of range
     it is refused with the old value echoed and a STATUSTEXT (PX4's behaviour for a refusal)."""
     run, g = served
-    z0 = g.recv(["LOCAL_POSITION_NED"], 1, 3.0).z
+    g.drain()
+    p0 = g.recv(["LOCAL_POSITION_NED"], 1, 3.0)
     pv = _param_set(g, 1, "MPC_THR_MAX", 0.25)
     assert pv is not None and pv.param_value == pytest.approx(0.25, abs=1e-7)
-    time.sleep(1.5)
-    z1 = g.recv(["LOCAL_POSITION_NED"], 1, 3.0).z
+    # 2 s of simulation time (the stamps; the loaded machine may run slower than real time)
+    p1 = g.recv(["LOCAL_POSITION_NED"], 1, 60.0, cond=lambda m: m.time_boot_ms >= p0.time_boot_ms + 2000)
+    z0, z1 = p0.z, p1.z
     default = ParamServer().get("MPC_THR_MAX")  # 0.9
     pv = _param_set(g, 1, "MPC_THR_MAX", default)  # back to the default before it falls further
     assert pv is not None and pv.param_value == pytest.approx(default, abs=1e-7)
-    # (1177 N - 882 N) / ~120 kg ~ 2.4 m/s^2 down: > 1 m in 1.5 s of real time (serve mode runs at 1x)
+    # (1177 N - 882 N) / ~120 kg ~ 2.4 m/s^2 down while the cap holds (less as the cable unloads):
+    # ~4.9 m in 2 s without the cable; > 1 m with it
     assert z1 - z0 > 1.0, f"z {z0:.2f} -> {z1:.2f} m: the thrust cap did not act"
     pv = _param_set(g, 1, "MC_ROLLRATE_P", 40.0)  # a gain (default 45): echoed and applied (logged by the node)
     assert pv is not None and pv.param_value == 40.0
