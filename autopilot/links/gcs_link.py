@@ -45,7 +45,6 @@ import sys
 import time
 from collections import Counter
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.protocols.commands import GetMessageInterval, RequestMessage, SetMessageInterval

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
@@ -152,7 +152,6 @@ class MessageSource:
 
     sysid: int
     home: tuple | None = None
-    _cache: dict = field(default_factory=dict)
 
     def available(self, msg_id: int, s: VehicleStatus | None) -> bool:
         """Whether a request for ``msg_id`` can be answered now (REQUEST_MESSAGE: DENIED if not)."""
