@@ -44,6 +44,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from autopilot.protocols.message_requests import statustext  # one STATUSTEXT builder (whole texts; the link chunks)
+
 from autopilot.mission.checks import (CMD_LAND, CMD_TAKEOFF, CMD_WAYPOINT, LAT_LIMIT_E7, LON_LIMIT_E7,
                                       MissionItemError, check_capability, is_home_row, validate_item)
 from contract.mission_item import MissionItem
@@ -52,14 +54,7 @@ MISSION = mavlink.MAV_MISSION_TYPE_MISSION
 RETRY_TIMEOUT_S = 0.25  # s, PX4 MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT (mavlink_mission.h)
 MAX_RETRIES = 20  # resends of one request: 20 x 0.25 s = PX4's 5 s MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT
 MAX_ITEMS = 500  # items per mission (PX4's DM_KEY_WAYPOINTS_OFFBOARD size is 500 on small boards)
-STATUSTEXT_LEN = 50  # characters in one STATUSTEXT frame (common.xml)
 YAW_PARAM4 = frozenset({CMD_WAYPOINT, CMD_TAKEOFF, CMD_LAND})  # param4 yaw, NaN: keep the heading (common.xml)
-
-
-def statustext(severity: int, text: str):
-    """A STATUSTEXT message carrying the whole ``text`` (never cut here: the GCS link sends a text
-    longer than 50 characters as MAVLink 2 chunks, STATUSTEXT id / chunk_seq)."""
-    return mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace"), 0, 0)
 
 
 @dataclass(frozen=True)
