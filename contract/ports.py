@@ -27,6 +27,16 @@ N_VEHICLES = 2
 PROCESS_NAMES = ("simulator", "autopilot1", "autopilot2", "formation1", "formation2")
 
 assert ZENOH_OFFSET_STRIDE >= N_ZENOH_PEERS
+# the largest offset whose every port is a valid one (the Zenoh block is the highest: 7450 + 10 N + 4)
+MAX_OFFSET = (65535 - ZENOH_PORT_BASE - (N_ZENOH_PEERS - 1)) // ZENOH_OFFSET_STRIDE  # 5808
+
+
+def offset_problem(offset: int) -> str | None:
+    """Why ``--port-offset offset`` cannot be used (None: it can)."""
+    if not 0 <= offset <= MAX_OFFSET:
+        return (f"--port-offset {offset}: allowed 0 .. {MAX_OFFSET} (the Zenoh ports "
+                f"{ZENOH_PORT_BASE} + {ZENOH_OFFSET_STRIDE} x offset must stay below 65536)")
+    return None
 
 
 def sysid(i: int) -> int:
@@ -38,6 +48,11 @@ def sysid(i: int) -> int:
 class Ports:
     """The ports of one run, moved by ``offset`` (0: the defaults above)."""
     offset: int = 0
+
+    def __post_init__(self):
+        why = offset_problem(self.offset)
+        if why:
+            raise ValueError(why)
 
     def sim(self, i: int) -> int:
         """TCP port the simulator listens on for vehicle i."""

@@ -142,6 +142,8 @@ def sitl_refusals(a) -> list[str]:
         out.append(f"--realtime and --speed {a.speed:g}: give one (--realtime is --speed 1)")
     if a.signing == "off" and a.signing_passphrase:
         out.append("--signing off with --signing-passphrase: a passphrase signs; give one of them")
+    if ports.offset_problem(a.port_offset):
+        out.append(ports.offset_problem(a.port_offset))
     if _is_single(a.scenario):
         out.append(f"--scenario {a.scenario}: a single-vehicle scenario; the SITL flies the two-vehicle "
                    "formation (single-vehicle scenarios: `slung run`)")
@@ -154,6 +156,10 @@ def cmd_world(a) -> int:
     from contract.ports import Ports
     from ground_station.scenario import load_scenario
     from ground_station.sitl.launcher import sitl_world
+    if ports.offset_problem(a.port_offset):
+        print(f"slung world: {ports.offset_problem(a.port_offset)}", file=sys.stderr)
+        from contract.exit_codes import EXIT_USAGE
+        return EXIT_USAGE
     s = load_scenario(a.scenario)
     duration = None if a.until_signal else s.duration_s
     cfg = sitl_world(s, a.seed, Ports(a.port_offset), duration, a.speed).with_changes(host=a.host)

@@ -41,3 +41,13 @@ def test_a_speed_out_of_the_world_files_range_names_the_field(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "field 'speed': -1.0 outside the allowed range [0.0, 1000.0]" in err
     assert not (tmp_path / "o" / "world.json").exists() and not (tmp_path / "o" / "pids.json").exists()
+
+
+@pytest.mark.parametrize("offset, refused", [(0, False), (5808, False), (5809, True), (6000, True), (-1, True)])
+def test_a_port_offset_past_the_last_port_is_refused_with_its_range(offset, refused):
+    """The Zenoh block is the highest: 7450 + 10 x offset + 4 <= 65535 gives offset <= 5808
+    (contract/ports.py); 6000 ended in an OverflowError traceback from bind()."""
+    got = _refusals("--scenario", "tc1", "--port-offset", str(offset))
+    assert bool(got) == refused
+    if refused:
+        assert "allowed 0 .. 5808" in got[0]
