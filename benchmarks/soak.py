@@ -1,7 +1,8 @@
 """Soak and flood a live SITL (issue 12): hostile input on every port it opens, bounded in
 count and time, and the figures a reviewer asks for.
 
-    python benchmarks/soak.py [--frames 150000] [--seconds 120] [--session-minutes 0] [--port-offset N]
+    python benchmarks/soak.py [--frames 150000] [--seconds 120] [--session-minutes 0]
+                              [--session-sim-minutes 0] [--port-offset N]
 
 Starts ``slung sitl --scenario tc1 --serve --speed 0`` on loopback, then
 1. measures the lockstep factor (simulated / wall time, from vehicle 1's ATTITUDE
@@ -13,7 +14,9 @@ Starts ``slung sitl --scenario tc1 --serve --speed 0`` on loopback, then
    a stranger's session putting random payloads on every topic; the lockstep factor is
    measured during each flood;
 3. measures memory again, optionally keeps the session running ``--session-minutes``,
-   stops it with SIGINT and checks that every output is complete.
+   or until vehicle 1's simulated clock reaches ``--session-sim-minutes``, stops it with SIGINT
+   and checks that every output is complete: the files exist, truth.csv has the rows the
+   simulator's summary says it wrote, and how long each child and the launcher took to end.
 Prints one table: frames sent per port, children alive, lockstep factor before / under each
 flood / after, memory before and after, the stop's exit code and the outputs found.
 Loopback only; every flood stops after ``--frames`` frames or ``--seconds`` seconds.
@@ -84,6 +87,15 @@ class Listener:
         if first is None or last is first or last[0] <= first[0]:
             return 0.0
         return (last[1] - first[1]) / (last[0] - first[0])
+
+    def sim_time_s(self, timeout_s: float = 5.0) -> float:
+        """Vehicle 1's simulated time [s] (its latest ATTITUDE stamp; -1 if none came)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            m = self.conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
+            if m is not None and m.get_srcSystem() == 1:
+                return m.time_boot_ms * 1e-3
+        return -1.0
 
     def count(self, msg_type: str, seconds: float) -> int:
         n, deadline = 0, time.monotonic() + seconds
@@ -195,6 +207,8 @@ def main() -> int:
     ap.add_argument("--frames", type=int, default=150_000, help="frames per flood (default 150000)")
     ap.add_argument("--seconds", type=float, default=120.0, help="time bound of each flood [s]")
     ap.add_argument("--session-minutes", type=float, default=0.0, help="keep the session this long before the stop")
+    ap.add_argument("--session-sim-minutes", type=float, default=0.0,
+                    help="keep the session until this much simulated time has flown (accelerated), then stop")
     ap.add_argument("--port-offset", type=int, default=37)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None)
@@ -225,7 +239,7 @@ def main() -> int:
             factor = listener.lockstep_factor(min(5.0, a.seconds))
             th.join()
             rows.append((f"udp {ports.local(i)} (autopilot {i + 1}): frames sent", res["n"]))
-            rows.append((f"lockstep factor under that flood", f"{factor:.2f}x"))
+            rows.append(("lockstep factor under that flood", f"{factor:.2f}x"))
         sent, seen = param_list_bomb(ports.local(0), listener, 4)
         rows.append(("PARAM_REQUEST_LIST frames sent (4 x 64 KB)", sent))
         rows.append(("PARAM_VALUE received for them (5 s)", seen))
@@ -237,6 +251,12 @@ def main() -> int:
         rows.append(("lockstep factor, after", f"{listener.lockstep_factor(5.0):.2f}x"))
         if a.session_minutes > 0:
             time.sleep(60.0 * a.session_minutes)
+        if a.session_sim_minutes > 0:
+            t_wall = time.monotonic()
+            while listener.sim_time_s() < 60.0 * a.session_sim_minutes and launcher.poll() is None:
+                time.sleep(1.0)
+            rows.append(("session: simulated at the stop / wall of the session",
+                         f"{listener.sim_time_s():.0f} s / {time.monotonic() - t_wall:.0f} s"))
         dead = [k for k, p in pids.items() if not alive(p)]
         rows.append(("children alive", f"{len(pids) - len(dead)} / {len(pids)}" + (f" (dead: {dead})" if dead else "")))
         for k, p in pids.items():
@@ -244,10 +264,28 @@ def main() -> int:
         listener.conn.close()
         t_stop = time.monotonic()
         os.killpg(launcher.pid, signal.SIGINT)
-        rc = launcher.wait(timeout=120)
-        rows.append(("stop: exit code, seconds", f"{rc}, {time.monotonic() - t_stop:.1f} s"))
+        children_gone = None
+        while launcher.poll() is None and time.monotonic() - t_stop < 600:
+            if children_gone is None and not any(alive(p) for p in pids.values()):
+                children_gone = time.monotonic() - t_stop
+            time.sleep(0.02)
+        rc = launcher.wait(timeout=5)
+        if children_gone is None:
+            children_gone = time.monotonic() - t_stop
+        rows.append(("stop: every child gone after SIGINT", f"{children_gone:.2f} s"))
+        rows.append(("stop: launcher exit code, seconds (incl. indicators and figures)",
+                     f"{rc}, {time.monotonic() - t_stop:.1f} s"))
         missing = [f for f in OUTPUTS if not (out / f).is_file()]
-        rows.append(("outputs complete", "yes" if not missing else f"missing {missing}"))
+        rows.append(("outputs present", "yes" if not missing else f"missing {missing}"))
+        if (out / "sim/simulator_summary.json").is_file() and (out / "sim/truth.csv").is_file():
+            summary = json.loads((out / "sim/simulator_summary.json").read_text())
+            with open(out / "sim/truth.csv", "rb") as f:
+                rows_on_disk = sum(1 for _ in f) - 1  # one header line of column names
+            rows.append(("truth.csv rows on disk / in the summary",
+                         f"{rows_on_disk} / {summary.get('truth_rows')} (incomplete: {summary.get('outputs_incomplete')})"))
+        sizes = {str(pth.relative_to(out)): pth.stat().st_size for pth in out.rglob("*") if pth.is_file()}
+        rows.append(("output size [MiB] (largest file)", f"{sum(sizes.values()) / 2**20:.0f} "
+                     f"({max(sizes, key=sizes.get)} {max(sizes.values()) / 2**20:.0f})"))
     finally:
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)

@@ -106,6 +106,14 @@ def inject(motor=2, loss=0.15, at=28.0):
     return mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_INJECT_FAILURE, 0, 101, 5, motor, loss, at, 0, 0)
 
 
+def texts_of(msgs) -> list[str]:
+    """The STATUSTEXTs in ``msgs`` as whole texts (chunks joined by their id, as QGC joins them)."""
+    whole: dict = {}
+    for k, m in enumerate(of(msgs, "STATUSTEXT")):
+        whole.setdefault(m.id or f"single{k}", []).append(m.text)
+    return ["".join(parts) for parts in whole.values()]
+
+
 def of(msgs, kind):
     return [m for m in msgs if m.get_type() == kind]
 
@@ -286,7 +294,8 @@ def test_hold_and_set_current_refused_where_the_mission_does_not_run():
         assert link.poll(0) == []
         replies = gcs.receive()
         assert [a.result for a in of(replies, "COMMAND_ACK")] == [DENIED]
-        assert of(replies, "MISSION_CURRENT") == [] and len(of(replies, "STATUSTEXT")) == 2
+        # two refusal texts; a text over 50 characters comes as MAVLink 2 chunks (one id, chunk_seq 0, 1, ...)
+        assert of(replies, "MISSION_CURRENT") == [] and len(texts_of(replies)) == 2
     finally:
         for x in (link, gcs, sink):
             x.close()
