@@ -89,13 +89,18 @@ class Listener:
         return (last[1] - first[1]) / (last[0] - first[0])
 
     def sim_time_s(self, timeout_s: float = 5.0) -> float:
-        """Vehicle 1's simulated time [s] (its latest ATTITUDE stamp; -1 if none came)."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            m = self.conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.2)
-            if m is not None and m.get_srcSystem() == 1:
-                return m.time_boot_ms * 1e-3
-        return -1.0
+        """Vehicle 1's simulated time [s]: the stamp of the newest ATTITUDE after draining every
+        queued datagram (reading one message per call fell minutes behind the vehicles); -1 if
+        none came within ``timeout_s``."""
+        latest, deadline = -1.0, time.monotonic() + timeout_s
+        while True:
+            m = self.conn.recv_match(type="ATTITUDE", blocking=latest < 0, timeout=0.2)
+            if m is None:
+                if latest >= 0 or time.monotonic() > deadline:
+                    return latest
+                continue
+            if m.get_srcSystem() == 1:
+                latest = max(latest, m.time_boot_ms * 1e-3)
 
     def count(self, msg_type: str, seconds: float) -> int:
         n, deadline = 0, time.monotonic() + seconds
@@ -263,6 +268,8 @@ def main() -> int:
             rows.append((f"RSS {k} before / after [MiB]", f"{mem0[k] / 1024:.0f} / {rss_kib(p) / 1024:.0f}"))
         listener.conn.close()
         t_stop = time.monotonic()
+        if launcher.poll() is not None:
+            raise SystemExit(f"soak: the launcher ended by itself (exit {launcher.returncode}) before the stop")
         os.killpg(launcher.pid, signal.SIGINT)
         children_gone = None
         while launcher.poll() is None and time.monotonic() - t_stop < 600:
