@@ -145,12 +145,7 @@ def validate_item(item: MissionItem) -> None:
             raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM4,
                                    f"{s}: param4 yaw {item.param4} deg outside [-360, 360] deg (NaN: keep)")
     if c in POSITION_COMMANDS or c == CMD_LAND:
-        if not -LAT_LIMIT_E7 <= item.x <= LAT_LIMIT_E7:
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM5_X,
-                                   f"{s}: x latitude {item.x} degE7 outside [-90, 90] deg")
-        if not -LON_LIMIT_E7 <= item.y <= LON_LIMIT_E7:
-            raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM6_Y,
-                                   f"{s}: y longitude {item.y} degE7 outside [-180, 180] deg")
+        check_lat_lon(item, s, "x latitude", "y longitude")
     if c in POSITION_COMMANDS:
         lo, hi, ref = ((AMSL_MIN_M, AMSL_MAX_M, "AMSL") if item.frame in ABSOLUTE_FRAMES
                        else (ALT_MIN_M, ALT_MAX_M, "above home"))
@@ -288,3 +283,14 @@ def check_capability(item: MissionItem, limits: MissionLimits) -> None:
         raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM1,
                                f"{s}: param1 payload mass {item.param1:g} kg above the {limits.max_payload_kg:.0f} kg "
                                f"the formation can lift (MIS_THR_MAX of the nominal full thrust)")
+
+
+def check_lat_lon(item, prefix: str, x_name: str = "x", y_name: str = "y") -> None:
+    """x / y [degE7] inside the latitude / longitude ranges, else MissionItemError naming them
+    (the wire check of every item and the positional check of flown items share it)."""
+    if not -LAT_LIMIT_E7 <= item.x <= LAT_LIMIT_E7:
+        raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM5_X,
+                               f"{prefix}: {x_name} {item.x} degE7 outside [-90, 90] deg")
+    if not -LON_LIMIT_E7 <= item.y <= LON_LIMIT_E7:
+        raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM6_Y,
+                               f"{prefix}: {y_name} {item.y} degE7 outside [-180, 180] deg")

@@ -46,8 +46,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot.protocols.message_requests import statustext  # one STATUSTEXT builder (whole texts; the link chunks)
 
-from autopilot.mission.checks import (CMD_LAND, CMD_TAKEOFF, CMD_WAYPOINT, LAT_LIMIT_E7, LON_LIMIT_E7,
-                                      MissionItemError, check_capability, is_home_row, validate_item)
+from autopilot.mission.checks import (CMD_LAND, CMD_TAKEOFF, CMD_WAYPOINT, MissionItemError, check_capability,
+                                      check_lat_lon, is_home_row, validate_item)
 from contract.mission_item import MissionItem
 
 MISSION = mavlink.MAV_MISSION_TYPE_MISSION
@@ -98,12 +98,7 @@ def check_item_fields(item: MissionItem) -> None:
         if math.isfinite(v) or (name == "param4" and item.command in YAW_PARAM4 and math.isnan(v)):
             continue
         raise MissionItemError(code, f"mission item {item.seq}: {name} {v} is not finite")
-    if not -LAT_LIMIT_E7 <= item.x <= LAT_LIMIT_E7:
-        raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM5_X,
-                               f"mission item {item.seq}: x {item.x} degE7 outside [-90, 90] deg")
-    if not -LON_LIMIT_E7 <= item.y <= LON_LIMIT_E7:
-        raise MissionItemError(mavlink.MAV_MISSION_INVALID_PARAM6_Y,
-                               f"mission item {item.seq}: y {item.y} degE7 outside [-180, 180] deg")
+    check_lat_lon(item, f"mission item {item.seq}")
 
 
 def item_to_msg(item: MissionItem, target_system: int, target_component: int, current: bool, int_mode: bool = True):
