@@ -26,6 +26,11 @@ SYNC_MAGIC = bytes((0x2F, 0x73, 0x13, 0x20, 0x25, 0x0C, 0xBB, 0x12))
 TYPES = {"int8_t": "b", "uint8_t": "B", "int16_t": "h", "uint16_t": "H", "int32_t": "i",
          "uint32_t": "I", "int64_t": "q", "uint64_t": "Q", "float": "f", "double": "d",
          "bool": "?", "char": "c"}
+# PX4 msg type (msg/*.msg) -> ULog type: PX4's msg files name float32/uint8, the logger's
+# formats float/uint8_t (PX4's Tools/msg/px_generate_uorb_topic_files.py type map)
+MSG_TYPES = {"float32": "float", "float64": "double", "bool": "bool", "char": "char", "int8": "int8_t",
+             "uint8": "uint8_t", "int16": "int16_t", "uint16": "uint16_t", "int32": "int32_t", "uint32": "uint32_t",
+             "int64": "int64_t", "uint64": "uint64_t"}
 LEVELS = {"EMERG": 0, "ALERT": 1, "CRIT": 2, "ERR": 3, "WARNING": 4, "NOTICE": 5, "INFO": 6, "DEBUG": 7}
 
 
@@ -48,6 +53,38 @@ def _field(spec: str) -> tuple[str, int, str]:
     if type_part not in TYPES:
         raise ULogError(f"ULog field {spec!r}: type {type_part!r} not one of {sorted(TYPES)}")
     return type_part, count, name
+
+
+def msg_fields(name: str, text: str) -> tuple[str, ...]:
+    """The ULog fields of a message declared in PX4's msg syntax (``msg/*.msg``): one
+    ``<type>[<n>] <name>  # [unit] comment`` per line; comment lines, blank lines and constants
+    (``uint8 MODE_L1 = 0``) declare no field. ``name`` is for the error message only."""
+    out = []
+    for n, line in enumerate(text.splitlines(), start=1):
+        code = line.split("#", 1)[0].strip()
+        if not code or "=" in code:
+            continue
+        try:
+            type_part, field = code.split()
+        except ValueError:
+            raise ULogError(f"msg {name!r} line {n}: {line.strip()!r}: expected '<type>[<n>] <name>'") from None
+        base, _, count = type_part.partition("[")
+        if base not in MSG_TYPES:
+            raise ULogError(f"msg {name!r} line {n}: type {base!r} not one of {sorted(MSG_TYPES)}")
+        out.append(f"{MSG_TYPES[base]}[{count} {field}" if count else f"{MSG_TYPES[base]} {field}")  # count: "3]"
+    return tuple(out)
+
+
+def msg_constants(text: str) -> dict[str, int | float]:
+    """The constants of a message in PX4's msg syntax (``uint8 MODE_NONE = 255``) by name."""
+    out: dict[str, int | float] = {}
+    for line in text.splitlines():
+        code = line.split("#", 1)[0].strip()
+        if "=" in code:
+            decl, value = (part.strip() for part in code.split("=", 1))
+            kind, name = decl.split()
+            out[name] = float(value) if kind.startswith("float") else int(value)
+    return out
 
 
 class Format:

@@ -1,4 +1,4 @@
-"""The autopilot's flight log: PX4 topics in a ULog file (``logs/autopilot<agent>.ulg``) that
+"""The autopilot's flight log: PX4 topics in a ULog file (``logs/vehicle<agent>.ulg``) that
 pyulog, Flight Review, PlotJuggler and Foxglove open.
 
 Topics and fields are PX4's (``msg/*.msg`` of PX4-Autopilot: the same names, units and frames;
@@ -10,10 +10,15 @@ to the simulator, so the lockstep does not wait for the log:
   [deg], ref_alt [m AMSL] of the shared origin;
 - ``vehicle_attitude``: q [w, x, y, z], body FRD -> NED (Hamilton);
 - ``vehicle_angular_velocity``: xyz, the bias-corrected gyro [rad/s FRD];
+- ``vehicle_acceleration``: xyz, the bias-corrected specific force (gravity's reaction included,
+  -9.81 on z in a hover) [m/s^2 FRD]: the step's last accelerometer sample minus the EKF's
+  accelerometer bias, as the estimator integrates it (PX4 low-pass filters it, IMU_ACCEL_CUTOFF);
 - ``sensor_combined``: gyro_rad [rad/s], accelerometer_m_s2 [m/s^2] (FRD, as sampled);
 - ``vehicle_attitude_setpoint``: roll_body, pitch_body, yaw_body [rad], q_d, thrust_body
   (normalised by the maximum collective thrust, z negative up);
 - ``vehicle_rates_setpoint``: roll, pitch, yaw [rad/s], thrust_body;
+- ``vehicle_thrust_setpoint``: xyz, the collective thrust into the allocation, normalised by the
+  maximum collective thrust [-1, 1], body FRD (z negative up; x, y 0 for a multirotor);
 - ``actuator_motors``: control [0, 1] of the 8 motors (NaN: no motor, as PX4 marks unused);
 - ``hover_thrust_estimate``: PX4's mc_hover_thrust_estimator fields;
 - ``vehicle_gps_position`` (PX4's sensor_gps), when a GNSS sample came that step:
@@ -21,8 +26,10 @@ to the simulator, so the lockstep does not wait for the log:
   [m/s], fix_type, satellites_used;
 - ``vehicle_status``: arming_state (1 disarmed, 2 armed), nav_state (3 AUTO_MISSION, 4
   AUTO_LOITER = HOLD), failsafe (the position-hold fallback), system_id, hil_state 1;
-- ``formation_setpoint`` (ours, FORMATION_FIELDS below): the formation node's setpoint as
-  applied, its L1 part and swing estimate, and the mission's reference point.
+- ours (``formation_msgs.py``, declared in PX4's msg syntax): ``formation_setpoint`` (the
+  formation Setpoint applied and what the vehicle flies from it), ``formation_l1_estimate``
+  (its L1 part), ``formation_swing_estimate`` (the formation node's zeta, zeta_dot) and, on
+  vehicle 1, ``formation_reference`` (the Reference its mission builds).
 
 The parameters (every served one, as float, PX4's type for non-integers) are in the header and
 changes are logged; every STATUSTEXT the vehicle sends is a logged string at its MAVLink
@@ -41,7 +48,9 @@ import numpy as np
 
 from autopilot.control.rate_control import D_QSP, D_RATESP, D_THRUST
 from contract.frames import quat_to_euler
-from contract.ulog import ULogWriter
+from autopilot.processes.formation_msgs import MSGS as FORMATION_MSGS
+from autopilot.protocols.messages import Reference
+from contract.ulog import ULogWriter, msg_constants, msg_fields
 
 FLUSH_S = 0.5  # s of wall time between two flushes of the file
 NAN = float("nan")
@@ -55,12 +64,14 @@ TOPICS = {
                                "double ref_lat", "double ref_lon", "float ref_alt"),
     "vehicle_attitude": ("uint64_t timestamp", "uint64_t timestamp_sample", "float[4] q"),
     "vehicle_angular_velocity": ("uint64_t timestamp", "uint64_t timestamp_sample", "float[3] xyz"),
+    "vehicle_acceleration": ("uint64_t timestamp", "uint64_t timestamp_sample", "float[3] xyz"),
     "sensor_combined": ("uint64_t timestamp", "float[3] gyro_rad", "uint32_t gyro_integral_dt",
                         "int32_t accelerometer_timestamp_relative", "float[3] accelerometer_m_s2",
                         "uint32_t accelerometer_integral_dt"),
     "vehicle_attitude_setpoint": ("uint64_t timestamp", "float roll_body", "float pitch_body", "float yaw_body",
                                   "float[4] q_d", "float[3] thrust_body"),
     "vehicle_rates_setpoint": ("uint64_t timestamp", "float roll", "float pitch", "float yaw", "float[3] thrust_body"),
+    "vehicle_thrust_setpoint": ("uint64_t timestamp", "uint64_t timestamp_sample", "float[3] xyz"),
     "actuator_motors": ("uint64_t timestamp", "uint64_t timestamp_sample", "float[12] control"),
     "hover_thrust_estimate": ("uint64_t timestamp", "uint64_t timestamp_sample", "float hover_thrust",
                               "float hover_thrust_var", "float accel_innov", "float accel_innov_var",
@@ -70,22 +81,11 @@ TOPICS = {
                              "float vel_d_m_s", "bool vel_ned_valid", "uint8_t fix_type", "uint8_t satellites_used"),
     "vehicle_status": ("uint64_t timestamp", "uint8_t arming_state", "uint8_t nav_state", "bool failsafe",
                        "uint8_t system_id", "uint8_t component_id", "uint8_t vehicle_type", "uint8_t hil_state"),
-    # ours, declared as PX4 declares a msg: stamp [us], units and frames per field
-    "formation_setpoint": (
-        "uint64_t timestamp",         # us, t_k
-        "uint64_t timestamp_sample",  # us, the stamp of the formation Setpoint applied (t_k - FORM_SP_DELAY T)
-        "float[3] accel_sp",          # m/s^2 NED, the kinematic acceleration setpoint applied (thrust = m (a - g))
-        "float[3] l1_accel",          # m/s^2 NED, its L1 part (0 for the baseline)
-        "float swing_angle",          # rad, the formation node's swing estimate
-        "float swing_rate",           # rad/s
-        "uint8_t mode",               # 0 L1, 1 BASELINE, 2 HOVER, 255 no setpoint (position hold or trim)
-        "bool position_hold",         # the vehicle holds its position on its own (no setpoint in time)
-        "float[3] ref_position",      # m NED, the mission's reference point (Agent 1's; Agent 2: the start)
-        "float[3] ref_velocity",      # m/s NED
-        "int32_t mission_index",      # current mission item (-1 none)
-        "bool mission_finished"),
+    # ours: formation_msgs.py (PX4's msg syntax)
+    **{name: msg_fields(name, text) for name, text in FORMATION_MSGS.items()},
 }
-FORMATION_FIELDS = TOPICS["formation_setpoint"]
+VEHICLE_1_ONLY = ("formation_reference",)  # vehicle 1 runs the mission and builds the Reference
+MODE_NONE = msg_constants(FORMATION_MSGS["formation_setpoint"])["MODE_NONE"]  # mode without a setpoint
 NAV_STATE = {"AUTO.MISSION": 3, "HOLD": 4}  # PX4 vehicle_status NAVIGATION_STATE_*
 MISSION_EVENT_PREFIX = "mission: "  # logged strings of mission events (the SITL's events.txt reads them)
 
@@ -114,7 +114,7 @@ class FlightLog:
         w.info("sys_id", sysid)
         for name in sorted(params):
             w.param(name, float(params[name]))
-        self._id = {name: w.subscribe(name) for name in TOPICS}
+        self._id = {name: w.subscribe(name) for name in TOPICS if sysid == 1 or name not in VEHICLE_1_ONLY}
         self._last_gps = None
         self._controls = [NAN] * 12
 
@@ -133,12 +133,14 @@ class FlightLog:
         self._write("vehicle_attitude", (t, t, *q))
         gyro = ap._last_gyro
         self._write("vehicle_angular_velocity", (t, t, *(gyro - est.gyro_bias).tolist()))
+        self._write("vehicle_acceleration", (t, t, *(ap._last_accel - est.accel_bias).tolist()))
         self._write("sensor_combined", (t, *gyro.tolist(), 2000, 0, *ap._last_accel.tolist(), 2000))
         diag = ap.inner.diag
         thrust = (0.0, 0.0, -float(diag[D_THRUST]) / self.max_thrust)
         e = quat_to_euler(diag[D_QSP:D_QSP + 4])  # (roll, pitch, yaw) floats
         self._write("vehicle_attitude_setpoint", (t, *e, *diag[D_QSP:D_QSP + 4].tolist(), *thrust))
         self._write("vehicle_rates_setpoint", (t, *diag[D_RATESP:D_RATESP + 3].tolist(), *thrust))
+        self._write("vehicle_thrust_setpoint", (t, t, *thrust))
         self._controls[:N_MOTORS] = node.controls[:N_MOTORS].tolist()
         self._write("actuator_motors", (t, t, *self._controls))
         h = ap.hover_thrust_estimate()
@@ -153,18 +155,34 @@ class FlightLog:
                                                  int(sats)))
         self._write("vehicle_status", (t, 2 if node.armed else 1, NAV_STATE.get(node.mode, 4), bool(node.fallback),
                                        self.sysid, 1, 1, 1))
-        sp = getattr(node, "last_setpoint", None)
-        r, v = node.reference
-        m = node.mission
-        self._write("formation_setpoint", (
-            t, sp.time_usec if sp is not None else 0, *ap.a_sp.tolist(),
-            *(np.asarray(sp.l1_accel).tolist() if sp is not None else (0.0, 0.0, 0.0)),
-            *(np.asarray(sp.swing).tolist() if sp is not None else (NAN, NAN)), sp.mode if sp is not None else 255,
-            bool(node.fallback), *np.asarray(r).tolist(), *np.asarray(v).tolist(), m.waypoint_index if m is not None else -1, bool(m is not None and m.finished)))
+        self._formation(node, t)
         now = self._clock()
         if now - self._flushed >= FLUSH_S:
             self._f.flush()
             self._flushed = now
+
+    def _formation(self, node, t: int) -> None:
+        """The formation topics (formation_msgs.py) of step t [us]."""
+        sp = getattr(node, "last_setpoint", None)
+        hold = bool(node.fallback)
+        applied = node.ap.a_sp.tolist()
+        if sp is None:
+            self._write("formation_setpoint", (t, 0, NAN, NAN, NAN, NAN, *applied, MODE_NONE, hold))
+            self._write("formation_l1_estimate", (t, 0, 0.0, 0.0, 0.0))
+            self._write("formation_swing_estimate", (t, 0, NAN, NAN))
+        else:
+            ts = int(sp.time_usec)
+            self._write("formation_setpoint", (t, ts, *np.asarray(sp.accel).tolist(), float(sp.yaw), *applied,
+                                               int(sp.mode), hold))
+            self._write("formation_l1_estimate", (t, ts, *np.asarray(sp.l1_accel).tolist()))
+            self._write("formation_swing_estimate", (t, ts, *np.asarray(sp.swing).tolist()))
+        raw = getattr(node, "last_reference", None)
+        if "formation_reference" in self._id and raw is not None:
+            ref = Reference.decode(raw)
+            self._write("formation_reference", (t, int(ref.time_usec), *ref.position.tolist(),
+                                                *ref.velocity.tolist(), *ref.jump.tolist(),
+                                                float(ref.payload_mass_kg), int(ref.mission_index),
+                                                bool(ref.finished)))
 
     def statustext(self, t_us: int, severity: int, text: str) -> None:
         """A STATUSTEXT as a logged string (MAVLink severity 0..7 = ULog level)."""

@@ -18,8 +18,10 @@ and writes the outputs of what was flown).
 
 Besides ``slung run``'s outputs the run folder holds ``world.json`` (the simulator's world
 file, ``WorldConfig.from_scenario``: the same translation as the runner's), ``logs/<process>.log``,
+``logs/vehicle<i>.ulg`` (autopilot i's flight log as ULog, i = 1, 2 = its MAVLink system id:
+``autopilot/processes/flight_log.py``), ``logs/gcs.tlog`` (this ground station's MAVLink link),
 ``pids.json`` (each child's pid), ``processes.json`` (each child's CPU seconds), ``sim/``
-(truth.csv and the simulator's summary) and ``setpoints.csv`` (``recording.write_setpoints``).
+(truth.csv, truth.ulg and the simulator's summary) and ``setpoints.csv`` (``recording.write_setpoints``).
 
 This module only orchestrates; each job has its module: ``supervision`` (the five processes,
 their liveness, the ports; the ``SLUNG_SITL_EXTRA_ARGS`` test hook), ``warm_up`` (numba),
@@ -171,7 +173,7 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
                                                    mission_end)
     ind.update(fallback_ind)
     events = sorted((flight.events or []) + fallback_events + flight.statustexts
-                    + mission_events(out / "logs" / "autopilot1.ulg"), key=lambda e: e[0])
+                    + mission_events(out / "logs" / "vehicle1.ulg"), key=lambda e: e[0])
     if progress and ind["degraded"]:
         print(f"[sitl] the run completed degraded: {ind['fallback_events']} fallback transitions"
               + (f"; gone: {', '.join(f'{n} ({w})' for n, w in flight.lost.items())}" if flight.lost else ""),

@@ -252,7 +252,7 @@ def start_children(procs: "Processes", out: Path, s, controller: str, ports: Por
                                           "--home", str(home.lat_e7), str(home.lon_e7), str(home.alt_m),
                                           "--separation", *map(str, s.separation_ned_m),
                                           "--start-reference", *map(str, s.start_reference_ned_m),
-                                          "--ulog", str(out / "logs" / f"autopilot{i + 1}.ulg")]  # flight_log.py
+                                          "--ulog", str(out / "logs" / f"vehicle{i + 1}.ulg")]  # flight_log.py
                     + param_args + common + list(autopilot_args) + (["--serve"] if serve else [])
                     + extra.get(f"autopilot{i + 1}", []))
     for a in (1, 2):

@@ -90,7 +90,7 @@ def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path
     rows = (out / "sim" / "truth.csv").read_text().count("\n") - 1
     assert rows == summary["truth_rows"] and summary["outputs_incomplete"] == []
     assert summary["truth_last_t_s"] == pytest.approx(sim_s, abs=0.011)  # the last row: within one period
-    for name in ("logs/autopilot1.ulg", "logs/autopilot2.ulg", "sim/truth.ulg"):
+    for name in ("logs/vehicle1.ulg", "logs/vehicle2.ulg", "sim/truth.ulg"):
         log = ULog(str(out / name))
         last = max(int(d.data["timestamp"][-1]) for d in log.data_list)
         assert abs(last * 1e-6 - sim_s) < 0.05, (name, last, sim_s)  # read to the end of the session

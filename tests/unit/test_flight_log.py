@@ -24,7 +24,7 @@ def test_statustext_and_parameters_reach_the_ulog(tmp_path):
     WARNING (the same 0..7 syslog scale) with its stamp; the parameters are in the header and a
     change in flight is a changed-parameter record; every topic's format is declared."""
     link = _Link()
-    log = FlightLog(tmp_path / "autopilot1.ulg", 1, {"MPC_USE_HTE": 0.0, "FORM_SP_DELAY": 1.0},
+    log = FlightLog(tmp_path / "vehicle1.ulg", 1, {"MPC_USE_HTE": 0.0, "FORM_SP_DELAY": 1.0},
                     (45.5026, 9.156, 122.0), 8000.0)
     now = [28_000_000]
     tap_statustext(link, log, lambda: now[0])
@@ -32,7 +32,7 @@ def test_statustext_and_parameters_reach_the_ulog(tmp_path):
     log.param("MPC_USE_HTE", 1.0)
     log.close()
     assert link.sent == [(4, "failure injected: motor 1 -30% at t = 28.00 s")]
-    u = ULog(str(tmp_path / "autopilot1.ulg"))
+    u = ULog(str(tmp_path / "vehicle1.ulg"))
     (m,) = u.logged_messages
     assert (m.log_level_str(), m.timestamp, m.message) == ("WARNING", 28_000_000, link.sent[0][1])
     assert u.initial_parameters == {"FORM_SP_DELAY": 1.0, "MPC_USE_HTE": 0.0}
@@ -46,10 +46,10 @@ def test_mission_events_become_slung_runs_event_lines(tmp_path):
     "item N: payload mass M kg"), at their step's time."""
     from types import SimpleNamespace
     from ground_station.sitl.recording import mission_events
-    log = FlightLog(tmp_path / "autopilot1.ulg", 1, {}, (45.5, 9.1, 122.0), 8000.0)
+    log = FlightLog(tmp_path / "vehicle1.ulg", 1, {}, (45.5, 9.1, 122.0), 8000.0)
     log.mission_event(12_340_000, SimpleNamespace(kind="reached", seq=2, value=0.0))
     log.mission_event(20_000_000, SimpleNamespace(kind="payload_mass", seq=3, value=150.0))
     log.mission_event(21_000_000, SimpleNamespace(kind="current", seq=4, value=0.0))  # not an event line
     log.close()
-    assert mission_events(tmp_path / "autopilot1.ulg") == [(12.34, "item 2: reached"),
+    assert mission_events(tmp_path / "vehicle1.ulg") == [(12.34, "item 2: reached"),
                                                            (20.0, "item 3: payload mass 150 kg")]
