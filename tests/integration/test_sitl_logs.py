@@ -99,7 +99,7 @@ def test_gcs_tlog_replays_in_pymavlink(run):
 
 ACC_BIAS_MAX = 0.4  # m/s^2, EKF_ACC_B_LIM (estimator_params.py; PX4's EKF2_ABL_LIM): |raw - corrected| per axis
 ACC_MEAN_TOL = 0.05  # m/s^2 per axis: the EKF's remaining bias error after 2 s
-ACC_RMS_TOL = 1.0  # m/s^2: IMU noise per sample, the IMU's lever arm and a 20 ms central difference
+ACC_RMS_TOL = 0.2  # m/s^2: IMU noise per sample, lever arm, a 20 ms central difference (measured 0.045 and 0.071)
 F32_REL = 2.0 ** -23  # float32's relative rounding (ULog floats) of float64 series values
 
 

@@ -93,3 +93,31 @@ def test_definitions_after_data_and_short_records_are_refused():
         w.write(mid, (0, 1.0, 2.0))
     with pytest.raises(ULogError, match="no such format"):
         w.subscribe("x")
+
+
+def test_px4_msg_syntax_becomes_ulog_formats():
+    """PX4's msg syntax (msg/VehicleAcceleration.msg: ``uint64 timestamp``, ``float32[3] xyz``)
+    -> the logger's ULog types (uint64_t, float[3]); constants declare no field and are read by
+    name; an unknown type is refused naming the message, the line and the allowed types."""
+    from contract.ulog import msg_constants, msg_fields
+    text = """
+# a comment line
+uint64 timestamp   # [us]
+float32[3] xyz     # [m/s^2] FRD
+uint8 mode
+uint8 MODE_NONE = 255
+"""
+    assert msg_fields("vehicle_acceleration", text) == ("uint64_t timestamp", "float[3] xyz", "uint8_t mode")
+    assert msg_constants(text) == {"MODE_NONE": 255}
+    with pytest.raises(ULogError, match=r"msg 'm' line 2: type 'float16' not one of"):
+        msg_fields("m", "uint64 timestamp\nfloat16 x")
+
+
+def test_the_formation_msgs_are_ulog_formats():
+    """Every formation topic (autopilot/processes/formation_msgs.py) makes a valid format:
+    timestamp first, the field counts of its declaration (formation_setpoint: 2 stamps, accel 3,
+    yaw, accel_applied 3, mode, position_hold = 11 values)."""
+    from autopilot.processes.formation_msgs import MSGS
+    from contract.ulog import Format, msg_fields
+    fmts = {name: Format(name, msg_fields(name, text)) for name, text in MSGS.items()}
+    assert fmts["formation_setpoint"].n_values == 11 and fmts["formation_swing_estimate"].n_values == 4
