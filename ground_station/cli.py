@@ -86,19 +86,54 @@ def cmd_run(a) -> int:
     from ground_station.reports.tables import indicator_table
     from ground_station.inprocess.runner import run
     from ground_station.scenario import load_scenario
+    refused = run_refusals(a)
+    if refused:
+        raise ValueError("; ".join(refused))
     if _is_single(a.scenario):
+        if a.live or a.mcap:
+            raise ValueError(f"--scenario {a.scenario}: a single-vehicle scenario; --live and --mcap show the "
+                             "two-vehicle formation (its outputs: timeseries.csv, single_vehicle.png)")
         return cmd_run_single(a)
     s = load_scenario(a.scenario)
     out = _out_dir(a.out, f"{s.name}-{a.controller}")
     print(f"slung run: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
-    res = run(s, a.controller, a.seed, nav=a.nav, swing=a.swing, progress=True, params=_params(a))
+    view = None
+    if a.live:  # Foxglove, paced (inprocess/live.py): real time unless --speed says otherwise
+        from contract.foxglove_scene import DEFAULT_LIVE_PORT
+        from ground_station.inprocess.live import LiveRunView
+        view = LiveRunView(DEFAULT_LIVE_PORT if a.live_port is None else a.live_port, s.slots_ned_m,
+                           1.0 if a.speed is None else a.speed)
+        print(f"slung run: live view on ws://127.0.0.1:{view.port} (Foxglove: Open connection), "
+              f"{'unpaced' if view.speed == 0 else f'{view.speed:g}x real time'}", file=sys.stderr, flush=True)
+    try:
+        res = run(s, a.controller, a.seed, nav=a.nav, swing=a.swing, progress=True, params=_params(a),
+                  observer=view.row if view is not None else None)
+    finally:
+        if view is not None:
+            view.close()
     _write_run(res, out)
+    if a.mcap:  # Foxglove (reports/mcap.py), the same file slung sitl --mcap writes
+        from ground_station.reports.mcap import write_mcap
+        write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)
     write_figures({a.controller: res.series.arrays()}, s.slots_ned_m, out, s.name, scenario_marks(s))
     print(indicator_table(s.name, {a.controller: res.indicators}))
     sim_t = res.indicators["t_m"]
     print(f"\n{sim_t:.1f} s simulated in {res.wall_s:.1f} s wall ({sim_t / res.wall_s:.1f}x real time); "
           f"outputs in {out}")
     return 0
+
+
+def run_refusals(a) -> list[str]:
+    """What ``slung run`` was asked and does not do, each with the reason (empty: all is honoured)."""
+    out = []
+    if a.live_port is not None and not (a.live and 0 <= a.live_port <= 65535):
+        out.append(f"--live-port {a.live_port}: a port 0..65535 (0: any free one), with --live")
+    if a.speed is not None and not a.live:
+        out.append(f"--speed {a.speed:g}: paces the run for a live viewer, give it with --live "
+                   "(slung run alone runs as fast as it can)")
+    if a.speed is not None and not (a.speed >= 0.0 and a.speed != float("inf")):
+        out.append(f"--speed {a.speed:g}: a finite sim/wall ratio > 0, or max")
+    return out
 
 
 def _params(a) -> dict:
@@ -256,6 +291,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="the closed loop in one process (no sockets)")
     scenario_args(p)
     p.add_argument("--controller", choices=("baseline", "l1"), default="l1")
+    # Foxglove (issue 14), as slung sitl's: a live view of the run on loopback, and the run as MCAP
+    p.add_argument("--live", action="store_true",
+                   help="serve a live Foxglove view (both vehicles, the payload, the cables, the reference and the "
+                        "time series) on ws://127.0.0.1:PORT; the run is paced to real time (see --speed)")
+    p.add_argument("--live-port", type=int, default=None, metavar="PORT",
+                   help="port of the live view (default 8765, Foxglove's; 0: any free port, printed)")
+    p.add_argument("--speed", type=_speed, default=None, metavar="X|max",
+                   help="with --live: sim seconds per wall second (default 1: real time, as PX4 SITL; max: unpaced)")
+    p.add_argument("--mcap", action="store_true",
+                   help="also write OUT/run.mcap (the same scene and time series, for Foxglove)")
     p.set_defaults(func=cmd_run)
     p = sub.add_parser("compare", help="baseline and L1, and the table beside the paper's")
     scenario_args(p)

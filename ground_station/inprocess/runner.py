@@ -82,7 +82,7 @@ def run_params(s: Scenario, params: dict | None = None) -> dict:
 
 def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf", swing: str = "estimator",
         progress: bool = False, unmatched: str = "dynamic", setpoint_delay: int | None = None,
-        params: dict | None = None, forge: tuple | None = None) -> RunResult:
+        params: dict | None = None, forge: tuple | None = None, observer=None) -> RunResult:
     """Fly scenario ``s`` with ``controller`` ("baseline" | "l1"); returns indicators and the log.
 
     ``params``: parameter values by name (``--param``), over the scenario file's own; each acts
@@ -92,7 +92,10 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
     its use (FORM_SP_DELAY, default 1, as the autopilot process applies them); it overrides
     the parameter. ``forge``: (t [s], agent, offset (3,) [m]): the formation step stamped t uses
     that agent's estimate moved by offset, one forged sample (the formation nodes'
-    ``--forge-estimate``; the mission keeps the true one, as in the SITL)."""
+    ``--forge-estimate``; the mission keeps the true one, as in the SITL). ``observer``: called
+    ``observer(k, row)`` with each complete row of the time series (row k, (N_COLUMNS,) float64,
+    read only) as it is written (``slung run --live``: ``inprocess/live.py``); it sees the
+    numbers, it changes none."""
     if nav not in ("ekf", "oracle"):
         raise ValueError(f"nav {nav!r}: allowed 'ekf' or 'oracle'")
     if swing not in ("estimator", "oracle"):
@@ -215,6 +218,8 @@ def run(s: Scenario, controller: str = "l1", seed: int = 1, *, nav: str = "ekf",
             for (c_ht, c_ratio, c_innov), e in zip(C_HTE, (e1, e2)):  # what the Estimates carry in the SITL
                 x = e.values
                 log_row[c_ht], log_row[c_ratio], log_row[c_innov] = x[E_HOVER], x[E_RATIO], x[E_INNOV]
+            if observer is not None:
+                observer(row, log_row)
             now = (_Setpoint(mode[0], res[0]), _Setpoint(mode[1], res[3]))
             fly = now if setpoint_delay == 0 else pending  # else the previous step's (the trim at step 0)
             if fly is not None:  # what each autopilot process flies from it (a MODE_HOVER setpoint: its hold)

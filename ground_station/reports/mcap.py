@@ -9,7 +9,9 @@ positions and attitudes, the reference point and the slot targets;
   [rad]: the plots a reader wants next to the 3D view.
 
 Written from the run's time series after the run (``slung run`` and ``slung sitl`` give the same
-series), so the MCAP of a SITL run equals that of the in-process run of the same scenario.
+series), so the MCAP of a SITL run equals that of the in-process run of the same scenario; the
+in-process run's live view (``ground_station/inprocess/live.py``) publishes the same messages
+row by row as the run goes (``log_step``).
 """
 from __future__ import annotations
 
@@ -24,6 +26,39 @@ FORMATION_FIELDS = ("t", "r1", "r2", "r1_est", "r2_est", "a_sp1", "a_sp2", "a_l1
                     "swing", "swing_est")
 
 
+SCENE_FIELDS = ("r1", "att1", "r2", "att2", "r_l", "r_ref")  # what /scene draws (att: ZYX Euler [rad])
+
+
+def formation_channels(ctx) -> SceneChannels:
+    """The run's channels on a foxglove Context (an MCAP file's or a live server's), /formation
+    with FORMATION_FIELDS (their sizes from the time series' layout)."""
+    from ground_station.reports.timeseries import SLICES
+    return SceneChannels(ctx, {f: SLICES[f].stop - SLICES[f].start for f in FORMATION_FIELDS})
+
+
+def log_step(ch: SceneChannels, k: int, values: dict, slots: tuple) -> int:
+    """Row ``k`` of the run (``values``: field -> number or (3,) array, FORMATION_FIELDS and
+    SCENE_FIELDS): /formation every row, /scene every SCENE_EVERY-th. Returns the messages logged."""
+    ns = int(round(float(values["t"]) * 1e9))
+    ch.log_formation(ns, {f: (values[f].tolist() if isinstance(values[f], np.ndarray) else values[f])
+                          for f in FORMATION_FIELDS})
+    if k % SCENE_EVERY:
+        return 1
+    ch.log_scene(ns, values["r1"], euler_to_quat(*values["att1"]), values["r2"], euler_to_quat(*values["att2"]),
+                 values["r_l"], values["r_ref"], [np.asarray(s, float) for s in slots])
+    return 2
+
+
+def row_values(row: np.ndarray) -> dict:
+    """One row of ``TimeSeries.data`` -> the fields log_step reads (1-column groups as numbers)."""
+    from ground_station.reports.timeseries import SLICES
+    out = {}
+    for f in FORMATION_FIELDS + SCENE_FIELDS:
+        sl = SLICES[f]
+        out[f] = float(row[sl.start]) if sl.stop - sl.start == 1 else row[sl]
+    return out
+
+
 def write_mcap(path: Path, d: dict, slots: tuple) -> int:
     """``d``: the run's arrays (``TimeSeries.arrays()``), ``slots``: each agent's slot relative to
     the reference [m NED]. Writes ``path``; returns the number of messages."""
@@ -32,18 +67,11 @@ def write_mcap(path: Path, d: dict, slots: tuple) -> int:
     writer = foxglove.open_mcap(str(path), allow_overwrite=True, context=ctx)
     n = 0
     try:
-        ch = SceneChannels(ctx, {f: 1 if d[f].ndim == 1 else d[f].shape[1] for f in FORMATION_FIELDS})
+        ch = formation_channels(ctx)
         ch.log_frames(0)
         n += 1
-        t = d["t"]
-        for k in range(len(t)):
-            ns = int(round(t[k] * 1e9))
-            ch.log_formation(ns, {f: (d[f][k] if d[f].ndim == 1 else d[f][k].tolist()) for f in FORMATION_FIELDS})
-            n += 1
-            if k % SCENE_EVERY == 0:
-                ch.log_scene(ns, d["r1"][k], euler_to_quat(*d["att1"][k]), d["r2"][k], euler_to_quat(*d["att2"][k]),
-                             d["r_l"][k], d["r_ref"][k], [np.asarray(s, float) for s in slots])
-                n += 1
+        for k in range(len(d["t"])):
+            n += log_step(ch, k, {f: d[f][k] for f in FORMATION_FIELDS + SCENE_FIELDS}, slots)
     finally:
         writer.close()
     return n
