@@ -111,6 +111,7 @@ def cmd_run(a) -> int:
     finally:
         if view is not None:
             view.close()
+            print(view.summary(), file=sys.stderr)
     _write_run(res, out)
     if a.mcap:  # Foxglove (reports/mcap.py), the same file slung sitl --mcap writes
         from ground_station.reports.mcap import write_mcap

@@ -45,6 +45,7 @@ class LiveRunView:
         self._wall0 = None
         self.messages = 0
         self.slept_s = 0.0
+        self.span = None  # (first t, last t [s], wall [s] from the first row's publication to the last's)
 
     def row(self, k: int, row) -> None:
         """Row k ((N_COLUMNS,) of ``TimeSeries.data``) published, then the pacing wait."""
@@ -54,14 +55,25 @@ class LiveRunView:
             self.ch.log_frames(int(round(t * 1e9)))
             self.messages += 1
         self.messages += log_step(self.ch, k, values, self.slots)
+        now = self._clock()
+        if self.span is None:
+            self._wall0, self._t0 = now, t
         if self.speed > 0.0:
-            now = self._clock()
-            if self._wall0 is None:
-                self._wall0 = now - t / self.speed
-            wait = self._wall0 + t / self.speed - now
+            wait = self._wall0 + (t - self._t0) / self.speed - now
             if wait > 0.0:
                 self._sleep(wait)
                 self.slept_s += wait
+                now = self._clock()
+        self.span = (self._t0, t, now - self._wall0)
+
+    def summary(self) -> str:
+        """What the view did, for the command's last lines."""
+        if self.span is None:
+            return "live view: nothing published"
+        t0, t1, wall = self.span
+        asked = "unpaced" if self.speed == 0 else f"{self.speed:g}x real time asked"
+        return (f"live view: t = {t0:.2f}-{t1:.2f} s published in {wall:.3f} s wall ({asked}; slept "
+                f"{self.slept_s:.3f} s), {self.messages} messages")
 
     def close(self) -> None:
         self.server.stop()

@@ -6,6 +6,7 @@ numbers are those of the unpaced runner without a viewer, bit for bit."""
 from __future__ import annotations
 
 import json
+import re
 import socket
 import subprocess
 import sys
@@ -21,7 +22,7 @@ pytestmark = pytest.mark.integration
 
 DURATION_S = 3.0  # s of tc1 (hover start, leg 1)
 SPEED = 2.0  # sim s per wall s: paced, and short
-SLEEP_SLACK_S = 0.05  # s: the pacing sleeps until t / SPEED; a wall span shorter by more is no pacing
+CLOCK_TOL_S = 0.002  # s: the summary prints the wall span to 1 ms
 
 
 def _free_port() -> int:
@@ -71,9 +72,10 @@ def live_run(tmp_path_factory):
 def test_a_websocket_client_receives_the_runs_channels_paced(live_run):
     """/scene (foxglove.SceneUpdate), /tf and /formation (JSON) are advertised; the client,
     subscribed from the start of the flight, receives /formation rows at 100 Hz of simulated
-    time, /scene at 20 Hz; the wall span of the rows is at least their simulated span / SPEED
-    (the pacing; less SLEEP_SLACK_S)."""
-    _, out, channels, received, _ = live_run
+    time, /scene at 20 Hz, in order. The pacing, measured where it acts (the view's summary on
+    stderr: from the first row's publication to the last's): the wall span is at least the
+    simulated span / SPEED (a sleep never ends early; CLOCK_TOL_S for the clock's reading)."""
+    _, out, channels, received, stderr = live_run
     assert channels["/scene"]["schemaName"] == "foxglove.SceneUpdate" and channels["/formation"]["encoding"] == "json"
     form = [(t_ns, data, wall) for topic, t_ns, data, wall in received if topic == "/formation"]
     scene = [t_ns for topic, t_ns, _, _ in received if topic == "/scene"]
@@ -81,9 +83,10 @@ def test_a_websocket_client_receives_the_runs_channels_paced(live_run):
     steps = np.diff([t for t, _, _ in form])
     assert (steps == 10_000_000).all()  # ns: every row, 100 Hz
     assert set(np.diff(scene)) == {50_000_000} and len(scene) >= len(form) // 5 - 1  # 20 Hz
-    sim_span = (form[-1][0] - form[0][0]) * 1e-9
-    wall_span = form[-1][2] - form[0][2]
-    assert wall_span >= sim_span / SPEED - SLEEP_SLACK_S, (wall_span, sim_span)
+    m = re.search(r"live view: t = ([0-9.]+)-([0-9.]+) s published in ([0-9.]+) s wall \(2x real time", stderr)
+    assert m, stderr[-2000:]
+    t0, t1, wall = (float(g) for g in m.groups())
+    assert (t0, t1) == (0.0, DURATION_S) and wall >= (t1 - t0) / SPEED - CLOCK_TOL_S, (wall, t1 - t0)
 
 
 def test_the_live_rows_equal_the_mcap_and_the_time_series(live_run):
