@@ -7,7 +7,6 @@ import json
 import struct
 import time
 
-import numpy as np
 import pytest
 
 from tests.foxglove_ws import WsClient
