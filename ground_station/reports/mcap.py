@@ -6,7 +6,9 @@ positions and attitudes, the reference point and the slot targets;
 - ``/formation`` (JSON, every row: 100 Hz; its JSON schema lists the fields): t [s], per agent
   true and estimated position [m NED], acceleration setpoint and L1 part [m/s^2 NED], the
   payload's position [m NED], the reference point [m NED], the swing angle true and estimated
-  [rad]: the plots a reader wants next to the 3D view.
+  [rad], and the simulator live view's: the payload's velocity [m/s NED], the true swing rate
+  [rad/s], the payload mass [kg], the cable tensions [N]: the plots a reader wants next to the
+  3D view.
 
 Written from the run's time series after the run (``slung run`` and ``slung sitl`` give the same
 series), so the MCAP of a SITL run equals that of the in-process run of the same scenario; the
@@ -23,7 +25,10 @@ from contract.foxglove_scene import SceneChannels, euler_to_quat
 
 SCENE_EVERY = 5  # rows (100 Hz) per scene update: 20 Hz
 FORMATION_FIELDS = ("t", "r1", "r2", "r1_est", "r2_est", "a_sp1", "a_sp2", "a_l1_1", "a_l1_2", "r_l", "r_ref",
-                    "swing", "swing_est")
+                    "swing", "swing_est",
+                    # and the rest of what the simulator's live view plots (simulator/process/live_view.py
+                    # FIELDS), so that slung run --live shows every plot slung sitl --live shows
+                    "v_l", "swing_rate", "payload_mass", "cable_tension_1", "cable_tension_2")
 
 
 SCENE_FIELDS = ("r1", "att1", "r2", "att2", "r_l", "r_ref")  # what /scene draws (att: ZYX Euler [rad])

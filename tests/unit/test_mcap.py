@@ -38,3 +38,13 @@ def test_mcap_holds_the_scene_and_the_series(tmp_path):
     assert last[0] == 490_000_000  # ns, t = 0.49 s
     assert last[1]["r1"][0] == pytest.approx(0.98, abs=1e-12) and last[1]["swing"] == pytest.approx(0.1)
     assert last[1]["r1_est"] == [None, None, None]  # not in this series: NaN -> null
+
+
+def test_the_runs_plots_include_the_simulators_live_plots():
+    """``slung run --live``/``run.mcap`` /formation carries every field ``slung sitl --live``'s
+    does (simulator/process/live_view.py FIELDS), with the same sizes (the time series' groups)."""
+    from ground_station.reports.mcap import FORMATION_FIELDS
+    from ground_station.reports.timeseries import SLICES
+    from simulator.process.live_view import FIELDS
+    assert set(FIELDS) <= set(FORMATION_FIELDS)
+    assert all(SLICES[f].stop - SLICES[f].start == n for f, n in FIELDS.items())
