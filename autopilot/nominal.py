@@ -97,6 +97,25 @@ PARAMS = table(
               "roll-off omega_r of the L1 unmatched compensation, strictly proper output (issue 10)"),
 )
 
+# the formation and L1 parameters that act when set in flight (PARAM_SET to either vehicle): the
+# autopilot checks the new set (the closed loop of Eq. (31) Hurwitz, the L1 preconditions of
+# ``l1_adaptive.L1Channel``), then both formation nodes apply it from one formation step on
+# (``autopilot/formation/live_params.py``, ``messages.ParamUpdate``: this order is its slot order).
+# The gains keep the L1 predictor's and filters' state (a bumpless change of the matrices).
+# Start-only, with the reason: FORM_GAMMA_* (the slots: the geometry the missions and the trim are
+# built for), FORM_RATE_HZ (the lockstep's structure), the vehicle, payload and rotor model
+# (VEH_*, LOAD_*, CABLE_LEN, AIR_DENSITY, ROT_*: the linearisation, the allocation and the swing
+# estimator are built from them once).
+LIVE_FORMATION = ("FORM_KDELTA_X", "FORM_KDELTA_Y", "FORM_KDELTA_Z", "FORM_KEPS_X", "FORM_KEPS_Y", "FORM_KEPS_Z",
+                  "FORM_KP_SWING", "FORM_KD_SWING", "FORM_MASS_FF", "L1_FS_K", "L1_FS_TAU", "L1_LV_K_LAT",
+                  "L1_LV_K_VERT", "L1_LV_TAU_LAT", "L1_LV_TAU_VERT", "L1_UM_ROLLOFF")
+START_ONLY_REASON = {  # why a parameter of this table is read once (the PARAM_SET refusal's text)
+    "FORM_GAMMA_X": "formation geometry", "FORM_GAMMA_Y": "formation geometry", "FORM_RATE_HZ": "lockstep rate",
+}
+for _name in PARAMS:
+    if _name not in LIVE_FORMATION and _name not in START_ONLY_REASON:
+        START_ONLY_REASON[_name] = "nominal model"
+
 
 def nominal_inertia() -> np.ndarray:
     """(3, 3) kg m^2, the diagonal inertia the autopilot assumes (products unknown to it)."""

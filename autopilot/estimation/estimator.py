@@ -33,6 +33,7 @@ from autopilot.estimation.ekf_predict import (A_TIME, E_BA, E_BG, E_P, E_TH, E_V
                                    quat_mul_into)
 from autopilot.estimation.ekf_update import (N_STATUS, fuse_baro, fuse_gnss, fuse_mag_heading,
                                   heading_innovation)
+from autopilot.estimation.estimator_params import PARAMS, index
 from autopilot.estimation.estimator_params import (P_GPS_P_D, P_GPS_P_NE, P_GPS_V_D, P_GPS_V_NE,
                                         P_INIT_ACC_B, P_INIT_ATT, P_INIT_GYR_B, P_MAG_DECL,
                                         pack_params)
@@ -116,6 +117,13 @@ class Estimator:
         self.velocity = self.x[X_V:X_V + 3]
         self.gyro_bias = self.x[X_BG:X_BG + 3]
         self.accel_bias = self.x[X_BA:X_BA + 3]
+
+    def set_param(self, name: str, value: float) -> None:
+        """Change parameter ``name`` (``estimator_params.LIVE`` in flight) from the next sample on:
+        the packed vector is written in place (the cores read it each call) and the value kept for
+        a later ``initialise``. ValueError naming the range."""
+        k = index(name)  # KeyError for an unknown name
+        self.prm[k] = self._user_params[name] = PARAMS[name].check(value)
 
     # ------------------------------------------------------------------ init
     def initialise(self, lat: float, lon: float, alt: float, vel_ned, mag_body, q_guess=None,

@@ -77,6 +77,11 @@ PARAMS = table(
     ParamSpec("EKF_GYR_B_LIM", math.radians(10.0), "rad/s", 0.0, 1.0, "gyro bias estimate limit per axis"),
 )
 
+# what acts when set in flight (``Estimator.set_param`` writes the packed vector in place, from the
+# next sensor sample on): noises, gates, timeouts, the baro tracker, the bias limits. Start-only:
+# EKF_INIT_* (read once, at the first GNSS fix) and the site's magnetic field EKF_MAG_DECL / _INCL.
+LIVE = frozenset(PARAMS) - {"EKF_INIT_ATT", "EKF_INIT_GYR_B", "EKF_INIT_ACC_B", "EKF_MAG_DECL", "EKF_MAG_INCL"}
+
 # indices into the packed parameter vector: the order of PARAMS, then the derived entries.
 # The numba cores freeze these integers into their on-disk cache, and numba does not track
 # imports: after changing this table, clear autopilot/__pycache__/*.nbi / *.nbc.
@@ -107,6 +112,13 @@ P_ACC_B_LIM = _ORDER.index("EKF_ACC_B_LIM")
 P_GYR_B_LIM = _ORDER.index("EKF_GYR_B_LIM")
 P_GRAVITY = len(_ORDER)  # m/s^2, derived: WGS84 normal gravity at the first GNSS fix (set at init)
 N_PARAMS = P_GRAVITY + 1
+
+
+def index(name: str) -> int:
+    """Where parameter ``name`` sits in the packed vector (KeyError naming the known ones)."""
+    if name not in PARAMS:
+        raise KeyError(f"unknown estimator parameter {name!r}; known: {', '.join(PARAMS)}")
+    return _ORDER.index(name)
 
 
 def pack_params(values: dict[str, float] | None = None, gravity: float = 9.80665) -> np.ndarray:

@@ -322,6 +322,16 @@ class L1Channel:
         self._state, self._mblk = state, mats
         self._views()
 
+    def take_matrices(self, other: "L1Channel") -> None:
+        """The discrete law and predictor of ``other`` (a channel of the same dimensions built with
+        new gains, ``autopilot/formation/live_params.py``) copied into this channel's matrix block;
+        the state (x_hat, filter, sigma_hat, u) and ``started`` are kept: a bumpless retune."""
+        if other.dims != self._dims:
+            raise ValueError(f"L1 {self.name}: dimensions {other.dims} differ from {self._dims}")
+        self._mblk[:] = other._mblk
+        self.A_m, self.B_m, self.B_um, self.B = other.A_m, other.B_m, other.B_um, other.B
+        self.law_c, self.unmatched, self.figures = other.law_c, other.unmatched, other.figures
+
     @property
     def dims(self) -> tuple[int, int, int]:
         """(n, m, ns): error-state, control and control-law state sizes (``l1_step_packed``)."""

@@ -29,7 +29,8 @@ from autopilot.protocols.messages import PREFIX, VERSION
 AUTH_ENV = "SLUNG_ZENOH_AUTH"  # path of the run's credentials file (JSON); absent: no authentication
 ROLE_NAMES = ("autopilot1", "autopilot2", "formation1", "formation2", "ground")  # Zenoh role j -> user
 # role -> the (topic, agent) it publishes (autopilot/protocols/messages.py's table)
-PUBLISHES = {0: (("estimate", 1), ("reference", None)), 1: (("estimate", 2),),
+PUBLISHES = {0: (("estimate", 1), ("reference", None), ("param_update", 1)),
+             1: (("estimate", 2), ("param_update", 2)),
              2: (("setpoint", 1), ("l1_share", 2)), 3: (("setpoint", 2),), 4: ()}
 TOKENS = {0: "autopilot1", 1: "autopilot2", 2: "formation1", 3: "formation2", 4: None}  # liveliness token names
 

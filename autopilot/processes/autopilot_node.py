@@ -71,7 +71,11 @@ from autopilot.mission.modes import mode_items  # noqa: E402
 from autopilot.mission.checks import MissionLimits  # noqa: E402
 from autopilot.protocols.mission_protocol import MissionProtocol, MissionSetCurrent  # noqa: E402
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
-from autopilot.protocols.param_server import ParamServer  # noqa: E402
+from autopilot.protocols.param_server import ParamRefused, ParamServer  # noqa: E402
+from autopilot.estimation import estimator_params  # noqa: E402
+from autopilot.formation import live_params  # noqa: E402
+from autopilot.links.param_link import VehicleParamLink  # noqa: E402
+from autopilot.nominal import LIVE_FORMATION  # noqa: E402
 from autopilot.params import parse_assignments  # noqa: E402
 from autopilot.control.vehicle import LIVE_CONTROL_PARAMS, VehicleAutopilot, vehicle_options  # noqa: E402
 from autopilot.formation.fallback import SetpointFollower  # noqa: E402
@@ -250,6 +254,9 @@ class Node:
         self.controls = np.zeros(16, dtype=np.float32)  # HIL_ACTUATOR_CONTROLS.controls of this step
         self.zenoh = ZenohLink(a.namespace, self.i, a.zenoh_base_port, a.zenoh_router, log_prefix=self.tag)
         self.setpoints = self.zenoh.inbox("setpoint", self.agent, Setpoint.decode, ahead_usec=AHEAD_USEC)
+        self.live = VehicleParamLink(self.zenoh, self.agent, self.tag)  # formation parameters in flight
+        self.params.add_check(self._check_param)
+        self.formation_stamp = -1  # us, the last formation step's stamp (its Estimate is out); -1: none yet
         self.alive_token = declare_alive(self.zenoh, f"autopilot{self.agent}")
         self.armed = False
         self.mission: MissionExecutor | None = None
@@ -287,10 +294,28 @@ class Node:
     def log(self, text: str) -> None:
         print(f"{self.tag} {text}", file=sys.stderr, flush=True)
 
+    def _check_param(self, name: str, value: float) -> None:
+        """Before a formation parameter is stored: ParamRefused with the reason if the formation
+        could not fly the new set (``live_params.check``)."""
+        if name in LIVE_FORMATION:
+            values = live_params.formation_values(self.params.values, self.a.separation)
+            values[name] = value
+            try:
+                live_params.check(values)
+            except ValueError as e:
+                raise ParamRefused(f"{name} {value:g} refused: {e}") from None
+
     def _param_changed(self, name: str, value: float) -> None:
         """A PARAM_SET the vehicle applies in flight (param_server.RUNTIME_PARAMS; the others are
         refused by the server: they act at start only, issue 13)."""
-        if name == "MIS_RETRY_TOUT":
+        if name in LIVE_FORMATION:  # both formation nodes, from the next formation step on
+            stamp = 0 if self.formation_stamp < 0 else self.formation_stamp + PERIOD_USEC
+            self.live.publish(name, value, stamp)
+            self.log(f"{name} = {value:g}: to the formation nodes from t = {stamp * 1e-6:.2f} s")
+        elif name in estimator_params.LIVE:
+            self.ap.estimator.set_param(name, value)
+            self.log(f"{name} = {value:g}: applied to the estimator from the next sensor sample")
+        elif name == "MIS_RETRY_TOUT":
             self.missions.retry_timeout_s = float(value)
         elif name == "MIS_RETRY_MAX":
             self.missions.max_retries = int(value)
@@ -478,6 +503,9 @@ class Node:
         """The part of a formation step the reply waits for: scheduled failures and payload-mass
         items go to the simulator before it integrates (as the in-process runner applies them),
         the estimate is taken, the setpoint stamped t_k - FORM_SP_DELAY T is awaited and applied."""
+        self.formation_stamp = t_us
+        if t_us == 0:  # formation parameters set before the start: again, the nodes surely subscribed
+            self.live.republish(0)
         for f in [f for f in self.failures if f.activation_time_s <= t + 1e-9]:
             self.failures.remove(f)
             self.hil.send(f.to_command_long(self.i))
@@ -522,6 +550,9 @@ class Node:
         used from the next step on), ground-station messages in, telemetry out."""
         if self.sp_delay:
             self._publish(self.last_outputs)
+        for name, value in self.live.peer_changes():  # the other vehicle's formation parameters
+            self.params.store(name, value)
+            self.log(f"{name} = {value:g} set on the other vehicle: stored")
         self._actions(self._poll_gcs(t_us), t)
         kq = self.params.get("ROT_KQ") * self.ap.density_ratio
         self.battery.step(kq * float(np.sum(np.abs(self.ap.rotor_cmd) ** 3)), PERIOD_USEC * 1e-6)  # P = k_Q sum w^3

@@ -48,6 +48,7 @@ from autopilot.protocols.param_server import ParamServer
 from autopilot.params import parse_assignments
 from autopilot.processes.record_stream import RecordStream
 from autopilot.formation.fallback import LEVEL_BASELINE
+from autopilot.links.param_link import NodeParamLink
 from autopilot.protocols.messages import E_POS, MODE_HOVER, Estimate, L1Share, Reference, Setpoint
 from contract.exit_codes import EXIT_OK, exit_now
 from contract.ports import ZENOH_PORT_BASE
@@ -166,7 +167,6 @@ def main(argv=None) -> int:
         ap.error(str(e))
     values = {k: v for k, v in given.items() if k in NOMINAL}
     values.update({"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]})
-    mass_ff = values["FORM_MASS_FF"] > 0.5
     node = FormationNodeCore(a.agent, a.controller, values, a.unmatched)
     warm_up(a.agent, a.controller, values, a.unmatched)
     link = ZenohLink(a.namespace, ROLE_FORMATION_1 if a.agent == 1 else ROLE_FORMATION_2,
@@ -180,6 +180,7 @@ def main(argv=None) -> int:
                                                          ("estimate", 1, Estimate.decode), ("estimate", 2, Estimate.decode)])
     else:
         est = [link.inbox("estimate", i, Estimate.decode) for i in (1, 2)]
+    live = NodeParamLink(link, values, a.controller, a.unmatched, tag)  # parameters set in flight (live_params.py)
     alive_token = declare_alive(link, f"formation{a.agent}")  # noqa: F841 (kept for the process's life)
     other = f"formation{3 - a.agent}"
     missing = wait_alive(link, [other], a.data_timeout)
@@ -262,7 +263,8 @@ def main(argv=None) -> int:
                         print(f"{tag} L1 share back at t = {t:.2f} s", file=sys.stderr, flush=True)
                     share_missing = False
             w2 = time.perf_counter()
-            if mass_ff and ref.payload_mass_kg > 0.0 and ref.payload_mass_kg != node.trim_payload_mass:
+            live.apply_due(node, stamp)  # the hook: formation / L1 parameters set in flight, from their stamp
+            if live.mass_ff and ref.payload_mass_kg > 0.0 and ref.payload_mass_kg != node.trim_payload_mass:
                 node.set_payload_mass(ref.payload_mass_kg)  # FORM_MASS_FF: the mission's USER_1 fired
                 print(f"{tag} trim forces for a {ref.payload_mass_kg:.1f} kg payload from t = {t:.2f} s "
                       "(FORM_MASS_FF)", file=sys.stderr, flush=True)

@@ -15,6 +15,7 @@ the namespace separates simultaneous runs on one machine.
 | reference      | autopilot 1 (mission)| formation nodes, autopilot 2 | :class:`Reference`              |
 | setpoint/<i>   | formation node i     | autopilot i                  | :class:`Setpoint`               |
 | l1_share/2     | formation node 1     | formation node 2             | :class:`L1Share`                |
+| param_update/<i> | autopilot i        | formation nodes, the other autopilot | :class:`ParamUpdate`    |
 """
 from __future__ import annotations
 
@@ -30,6 +31,8 @@ PREFIX = "slung"
 _HEADER = struct.Struct("<BBBBIQ")
 
 TYPE_ESTIMATE, TYPE_REFERENCE, TYPE_SETPOINT, TYPE_L1_SHARE = 1, 2, 3, 4
+TYPE_PARAM_UPDATE = 5
+TOPICS = ("estimate", "reference", "setpoint", "l1_share", "param_update")
 
 # Setpoint.mode: what the formation node could compute (fallback chain, issue 6)
 MODE_L1, MODE_BASELINE, MODE_HOVER = 0, 1, 2
@@ -43,8 +46,8 @@ def key(namespace: str, topic: str, agent: int | None = None) -> str:
     """The key expression of a topic: ``slung/v1/<namespace>/<topic>[/<agent>]`` (agent 1 or 2)."""
     if not namespace or "/" in namespace or "*" in namespace:
         raise ValueError(f"zenoh namespace {namespace!r}: a non-empty name without '/' or '*'")
-    if topic not in ("estimate", "reference", "setpoint", "l1_share"):
-        raise ValueError(f"zenoh topic {topic!r}: allowed estimate, reference, setpoint, l1_share")
+    if topic not in TOPICS:
+        raise ValueError(f"zenoh topic {topic!r}: allowed {', '.join(TOPICS)}")
     k = f"{PREFIX}/v{VERSION}/{namespace}/{topic}"
     if agent is not None:
         if agent not in (1, 2):
@@ -60,7 +63,8 @@ def _pack(mtype: int, agent: int, flags: int, seq: int, time_usec: int, values) 
 
 # the agent byte each message may carry (the table above: a Reference comes from Agent 1, the
 # L1 share goes to Agent 2)
-_AGENTS = {TYPE_ESTIMATE: (1, 2), TYPE_SETPOINT: (1, 2), TYPE_REFERENCE: (1,), TYPE_L1_SHARE: (2,)}
+_AGENTS = {TYPE_ESTIMATE: (1, 2), TYPE_SETPOINT: (1, 2), TYPE_REFERENCE: (1,), TYPE_L1_SHARE: (2,),
+           TYPE_PARAM_UPDATE: (1, 2)}
 
 
 def _unpack(buf: bytes, mtype: int, n: int, name: str):
@@ -213,3 +217,44 @@ class L1Share:
     def decode(cls, buf: bytes) -> "L1Share":
         _, _, seq, t, v = _unpack(buf, TYPE_L1_SHARE, cls.N, "L1Share")
         return cls(t, v[0:3].copy(), seq)
+
+
+PARAM_SLOTS = 32  # ParamUpdate.values: slot j is autopilot.nominal.LIVE_FORMATION[j] (at most 32 names)
+
+
+@dataclass
+class ParamUpdate:
+    """Formation and L1 parameters a vehicle accepted in flight (PARAM_SET to autopilot ``agent``),
+    to be applied by both formation nodes from the formation step stamped ``time_usec`` on (the
+    first formation step whose Estimates the autopilot had not published yet, so both nodes
+    switch at the same step; ``autopilot/formation/live_params.py``).
+
+    mask: bit j set = slot j carries a new value; values (PARAM_SLOTS,): slot j is the value of
+    ``autopilot.nominal.LIVE_FORMATION[j]`` in its unit (unset slots 0). Several PARAM_SETs for
+    the same stamp travel in one message (the later sample of a stamp holds every bit)."""
+
+    agent: int
+    time_usec: int
+    mask: int
+    values: np.ndarray = field(default_factory=lambda: np.zeros(PARAM_SLOTS))
+    seq: int = 0
+    N = 1 + PARAM_SLOTS
+
+    def encode(self) -> bytes:
+        if not 0 <= self.mask < 1 << PARAM_SLOTS:
+            raise MessageError(f"ParamUpdate: mask {self.mask} outside [0, 2^{PARAM_SLOTS})")
+        return _pack(TYPE_PARAM_UPDATE, self.agent, 0, self.seq, self.time_usec,
+                     np.concatenate([[float(self.mask)], np.asarray(self.values, float)]))
+
+    @classmethod
+    def decode(cls, buf: bytes) -> "ParamUpdate":
+        agent, _, seq, t, v = _unpack(buf, TYPE_PARAM_UPDATE, cls.N, "ParamUpdate")
+        mask = v[0]
+        if not (mask == int(mask) and 0 <= mask < 1 << PARAM_SLOTS):
+            raise MessageError(f"ParamUpdate: mask {mask!r} is not a whole number in [0, 2^{PARAM_SLOTS})")
+        return cls(agent, t, int(mask), v[1:].copy(), seq)
+
+    def items(self, names) -> list[tuple[str, float]]:
+        """[(name, value)] of the slots set, ``names`` the slot order (nominal.LIVE_FORMATION)."""
+        return [(names[j], float(self.values[j])) for j in range(min(len(names), PARAM_SLOTS))
+                if self.mask >> j & 1]

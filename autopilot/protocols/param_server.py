@@ -16,8 +16,12 @@ own table (mission, failure injection and link settings), https://mavlink.io/en/
   a STATUSTEXT naming the range. Refused without a PARAM_VALUE, with PARAM_ERROR and a
   STATUSTEXT: an unknown name (MAV_PARAM_ERROR_DOES_NOT_EXIST); a parameter that does not act
   when changed in flight (READ_ONLY: it is read once at start, set it with ``--param``; the
-  ones that act are :data:`RUNTIME_PARAMS`); an unsigned PARAM_SET while MAVLink signing is on
-  (PERMISSION_DENIED). A served parameter that is echoed is a parameter that acts.
+  STATUSTEXT says why, :func:`start_only_reason`; the ones that act are :data:`RUNTIME_PARAMS`);
+  an unsigned PARAM_SET while MAVLink signing is on (PERMISSION_DENIED). A value in range that
+  its owner cannot apply (a check registered with :meth:`ParamServer.add_check` raises
+  :class:`ParamRefused`: e.g. formation gains whose closed loop is not Hurwitz) is refused as an
+  out-of-range one: the unchanged value echoed and a STATUSTEXT with the reason. A served
+  parameter that is echoed is a parameter that acts.
 A PARAM_SET's value is read by its param_type (INT32: bytewise, as PX4; a REAL32 PARAM_SET of
 an integer parameter is taken as the number it holds, as MAVProxy and older tools send it).
 Values travel as float32: the range check is done in float32, so a GCS echoing the float32 of
@@ -35,6 +39,7 @@ from autopilot.control import control_params
 from autopilot.estimation import battery, estimator_params, hover_thrust
 
 from autopilot import nominal
+from autopilot.nominal import LIVE_FORMATION, START_ONLY_REASON
 from autopilot.protocols.message_requests import statustext  # whole texts: the link chunks them
 from autopilot.protocols.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S
 from autopilot.params import MISSION_LIMITS, ParamSpec, table
@@ -74,8 +79,11 @@ RUNTIME_PARAMS = frozenset({
     "MIS_WP_TOUT", "MIS_ACC_RAD", "MIS_ACC_MODE", "MIS_TOUT_PAYLD",  # read at every mission start
     "MIS_RETRY_TOUT", "MIS_RETRY_MAX",  # autopilot_node: MissionProtocol.retry_timeout_s / max_retries
     "BAT1_V_CHARGED", "BAT1_V_EMPTY", "BAT1_ETA",  # autopilot_node: BatteryModel.set_param
-}) | frozenset(control_params.PARAMS) - {"MC_RATE_HZ"} | frozenset(MISSION_LIMITS)
-# control: autopilot_node: VehicleAutopilot.set_control_params (control.vehicle.LIVE_CONTROL_PARAMS: every
+}) | frozenset(control_params.PARAMS) - {"MC_RATE_HZ"} | frozenset(MISSION_LIMITS) | frozenset(LIVE_FORMATION) \
+    | estimator_params.LIVE
+# LIVE_FORMATION (nominal.py): checked by the autopilot, applied by both formation nodes from one
+# formation step (autopilot/formation/live_params.py); estimator_params.LIVE: autopilot_node:
+# Estimator.set_param, from the next sample; control: autopilot_node: VehicleAutopilot.set_control_params (control.vehicle.LIVE_CONTROL_PARAMS: every
 # gain and limit of the attitude, rate and thrust chain; MC_RATE_HZ is the inner loop's structure, read at
 # start); MISSION_LIMITS (params.py): read at every upload, mission start and mode change
 PARAM_ERROR_TYPE_MISMATCH = 7  # MAV_PARAM_ERROR_TYPE_MISMATCH (common.xml; newer than this pymavlink)
@@ -83,6 +91,21 @@ LIST_VALUES_PER_TICK = 10  # PARAM_VALUEs of running lists per tick (all senders
 MAX_LISTS = 4  # senders with a PARAM_REQUEST_LIST in flight at once
 TABLES = (nominal.PARAMS, control_params.PARAMS, estimator_params.PARAMS, hover_thrust.PARAMS, battery.PARAMS, PARAMS,
           MISSION_LIMITS)
+
+
+START_ONLY = {**START_ONLY_REASON, "MC_RATE_HZ": "inner-loop rate", "FORM_SP_DELAY": "lockstep structure",
+              "EKF_INIT_ATT": "initial EKF uncertainty", "EKF_INIT_GYR_B": "initial EKF uncertainty",
+              "EKF_INIT_ACC_B": "initial EKF uncertainty", "EKF_MAG_DECL": "site magnetic field",
+              "EKF_MAG_INCL": "site magnetic field"}
+
+
+def start_only_reason(name: str) -> str:
+    """Why ``name`` is read at start only (the READ_ONLY refusal's STATUSTEXT names it)."""
+    return START_ONLY.get(name, "read once")
+
+
+class ParamRefused(ValueError):
+    """A value in range that the parameter's owner cannot apply; the text (the STATUSTEXT) says why."""
 
 
 class ParamServer:
@@ -103,6 +126,7 @@ class ParamServer:
         self.values = {n: float(s.default) for n, s in self.specs.items()}
         self.runtime = None if runtime is None else frozenset(runtime)
         self._callbacks: list = []
+        self._checks: list = []
         self._log: list[str] = []
         self._lists: dict = {}  # sender -> index of the next PARAM_VALUE of its list
         for name, v in (values or {}).items():
@@ -113,6 +137,18 @@ class ParamServer:
         """Register ``callback(name, value)``, called after every accepted PARAM_SET or :meth:`set`."""
         self._callbacks.append(callback)
 
+    def add_check(self, check) -> None:
+        """Register ``check(name, value)``, called before a value is stored: it raises
+        :class:`ParamRefused` with the reason for a value its owner cannot apply."""
+        self._checks.append(check)
+
+    def store(self, name: str, value: float) -> float:
+        """Keep ``value`` (range-checked) without the checks and callbacks: a value another owner
+        already applied (the other vehicle's formation parameter, ``param_link``)."""
+        v = self._checked(name, float(value))
+        self.values[name] = v
+        return v
+
     def get(self, name: str) -> float:
         return self.values[name]
 
@@ -121,6 +157,8 @@ class ParamServer:
         if name not in self.specs:
             raise KeyError(f"parameter {name!r} does not exist")
         v = self._checked(name, float(value))
+        for check in self._checks:
+            check(name, v)
         self.values[name] = v
         for cb in self._callbacks:
             cb(name, v)
@@ -192,7 +230,7 @@ class ParamServer:
                 return self._error(msg, name, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST, f"Param {name[:16]} unknown")
             if self.runtime is not None and name not in self.runtime:
                 return self._error(msg, name, mavlink.MAV_PARAM_ERROR_READ_ONLY,
-                                   f"{name}: read at start only (--param)")
+                                   f"{name}: read at start only ({start_only_reason(name)}; --param)")
             if msg.param_type not in (mavlink.MAV_PARAM_TYPE_REAL32, mavlink.MAV_PARAM_TYPE_INT32):
                 return self._error(msg, name, PARAM_ERROR_TYPE_MISMATCH,
                                    f"{name}: type {msg.param_type}, use {'INT32' if name in INTEGER_PARAMS else 'REAL32'}")
@@ -201,6 +239,9 @@ class ParamServer:
                 return self._error(msg, name, PARAM_ERROR_TYPE_MISMATCH, f"{name} is REAL32, not INT32")
             try:
                 self.set(name, value)
+            except ParamRefused as e:
+                self._log.append(f"PARAM_SET {name} = {value:g} refused, value unchanged: {e}")
+                return [self.param_value(name), statustext(mavlink.MAV_SEVERITY_WARNING, str(e))]
             except ValueError as e:
                 self._log.append(f"PARAM_SET refused, value unchanged: {e}")
                 spec = self.specs[name]

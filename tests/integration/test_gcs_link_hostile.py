@@ -343,7 +343,7 @@ def test_ground_station_client_with_and_without_the_key():
                 plain.wait_heartbeat(1, 5.0)
                 assert gs.inject_failure(1, 3, 0.25) == ACCEPTED
                 with pytest.raises(ParamRefused, match="READ_ONLY"):
-                    gs.param_set(1, "FORM_KEPS_Y", 2.0)
+                    gs.param_set(1, "FORM_GAMMA_Y", 12.0)
                 assert gs.param_set(1, "SYS_FAILURE_EN", 1.0) == 1.0
                 with pytest.raises(CommandFailed, match="DENIED") as e:
                     plain.inject_failure(1, 4, 0.5, retries=0)

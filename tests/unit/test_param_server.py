@@ -131,10 +131,10 @@ def test_a_parameter_read_only_at_start_is_refused_in_flight():
     server = ParamServer()
     seen = []
     server.on_change(lambda name, value: seen.append(name))
-    r = send(server, param_set("FORM_KEPS_Y", 2.25))
+    r = send(server, param_set("FORM_GAMMA_Y", 12.0))
     assert [m.get_type() for m in r] == ["PARAM_ERROR", "STATUSTEXT"]
-    assert r[0].error == mavlink.MAV_PARAM_ERROR_READ_ONLY and r[0].param_id == "FORM_KEPS_Y"
-    assert "start" in r[1].text and server.get("FORM_KEPS_Y") == nominal.PARAMS["FORM_KEPS_Y"].default and seen == []
+    assert r[0].error == mavlink.MAV_PARAM_ERROR_READ_ONLY and r[0].param_id == "FORM_GAMMA_Y"
+    assert "start" in r[1].text and server.get("FORM_GAMMA_Y") == nominal.PARAMS["FORM_GAMMA_Y"].default and seen == []
     assert RUNTIME_PARAMS <= set(server.names)  # every runtime name is served
     r = send(server, param_set("MPC_USE_HTE", 1.0))  # one that acts (autopilot_node applies it)
     assert [m.get_type() for m in r] == ["PARAM_VALUE"] and decode(r[0].param_value, r[0].param_type) == 1.0
