@@ -234,6 +234,7 @@ class Node:
                                         limits=lambda: MissionLimits.from_params(self.params.values, self.origin))
         self.missions.runs_mission = self.agent == 1  # Agent 2 follows Agent 1's mission
         self.commands = CommandHandler(self.params, self.missions, runs_mission=self.agent == 1)
+        self.commands.before_start = True  # simulation time 0 until the first step (wait_ready polls on wall time)
         self.start_seq = 0  # the item AUTO.MISSION starts from (MISSION_SET_CURRENT before the start)
         self.gcs = GcsLink(self.i, self.agent, self.params, self.missions, self.commands,
                            bind=(a.host, a.local_port if a.local_port else ports.VEHICLE_PORT_BASE + self.i),
@@ -445,6 +446,7 @@ class Node:
             mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
             mavlink.MAV_STATE_ACTIVE, 3))
         self.commands.in_flight = True  # from the first step on, a disarm would be a lie: refused
+        self.commands.before_start = False
         self.log("ready: armed and mission started" if not self.a.serve else "ready (serve mode)")
 
     def _status(self) -> VehicleStatus:

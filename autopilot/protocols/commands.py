@@ -165,6 +165,10 @@ class CommandHandler:
         self.missions = missions
         self.runs_mission = bool(runs_mission)  # this vehicle runs the formation's mission (Agent 1)
         self.in_flight = False  # the node sets it when the lockstep starts (disarm is then refused)
+        # True until the lockstep's first step: simulation time is then 0, whatever ``t_usec`` the
+        # caller's clock (wall time, for the protocols' retries) gives (an INJECT_FAILURE at 0.5 s
+        # sent 3 s after start-up is 0.5 s ahead, not in the past)
+        self.before_start = False
         self.mission_running = False  # the node sets it while a mission runs (kept for the node's status)
         self.rotors_stopped = False  # a forced disarm in flight stopped the rotors: arming again is refused
         self.scheduled_failures = 0  # accepted, not yet applied (the node keeps it current)
@@ -210,7 +214,7 @@ class CommandHandler:
             self._log.append(f"{kind} {command} from {src}: not supported")
         else:
             try:
-                action = handler(p, int(t_usec) * 1e-6)
+                action = handler(p, 0.0 if self.before_start else int(t_usec) * 1e-6)
                 result = mavlink.MAV_RESULT_ACCEPTED
             except Refused as e:
                 result = e.result

@@ -149,6 +149,22 @@ def test_every_param_a_command_reads_must_be_finite():
     assert cmd(h, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30.0, NAN)[0] == DENIED
 
 
+def test_before_the_first_step_now_is_simulation_time_zero():
+    """The autopilot polls the ground station on wall time before the lockstep starts (its
+    protocols' retries need a running clock): until the first step (``before_start``) a command's
+    "now" is simulation time 0, so a fault at 0.5 s sent 3.2 s after start-up is 0.5 s ahead
+    (was DENIED "past"), 0 = now is t = 0, and the schedule bound counts from 0."""
+    h = handler()
+    h.before_start = True
+    F = mavlink.MAV_CMD_INJECT_FAILURE
+    result, action, _ = cmd(h, F, 101.0, 5.0, 2.0, 0.15, 0.5, t_s=3.2)
+    assert result == ACCEPTED and action == InjectFailure(2, pytest.approx(0.15, abs=1e-7), 0.5)
+    assert cmd(h, F, 101.0, 5.0, 3.0, 0.5, 0.0, t_s=3.2)[1] == InjectFailure(3, 0.5, 0.0)
+    assert cmd(h, F, 101.0, 5.0, 2.0, 0.1, MAX_SCHEDULE_S, t_s=3.2)[0] == ACCEPTED  # 0 + the bound
+    h.before_start = False  # the lockstep started: the caller's time is simulation time
+    assert cmd(h, F, 101.0, 5.0, 2.0, 0.1, 0.5, t_s=3.2)[:2] == (DENIED, None)  # now in the past
+
+
 def test_activation_time_is_bounded():
     h = handler()
     F = mavlink.MAV_CMD_INJECT_FAILURE
