@@ -133,6 +133,11 @@ def attitude_config(v: dict[str, float]) -> np.ndarray:
     return c
 
 
+def inertia_of(nominal_values: dict[str, float]) -> np.ndarray:
+    """(3, 3) kg m^2, the diagonal inertia of VEH_JXX, VEH_JYY, VEH_JZZ in ``nominal_values``."""
+    return np.diag([nominal_values["VEH_JXX"], nominal_values["VEH_JYY"], nominal_values["VEH_JZZ"]])
+
+
 def rate_config(v: dict[str, float], inertia: np.ndarray | None = None) -> np.ndarray:
     """(RC_SIZE,) float64 for ``rate_control``; ``inertia`` (3, 3) kg m^2, diagonal used."""
     J = nominal.nominal_inertia() if inertia is None else np.asarray(inertia, float)

@@ -179,7 +179,7 @@ class InnerLoop:
         nv = nominal_values or defaults(nominal.PARAMS)
         self.acc_cfg = cp.accel_config(v, nv)
         self.att_cfg = cp.attitude_config(v)
-        self.rate_cfg = cp.rate_config(v)
+        self.rate_cfg = cp.rate_config(v, cp.inertia_of(nv))
         self.B, self.B_inv, self.u_min, self.u_max = allocation_tables(nv)
         self.lag_gain = v["MC_LAG_COMP"]
         self.rotor_tau = nv["ROT_TAU"]

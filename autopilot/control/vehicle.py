@@ -195,7 +195,7 @@ def vehicle_options(values: dict) -> dict:
     from autopilot.estimation import estimator_params
     pick = lambda table: {k: float(v) for k, v in values.items() if k in table}  # noqa: E731
     return {"control_overrides": pick(control_params.PARAMS), "estimator_params": pick(estimator_params.PARAMS),
-            "hte_params": pick(hte.PARAMS)}
+            "hte_params": pick(hte.PARAMS), "nominal_values": pick(NOMINAL)}
 
 
 def _pack_inner(inner: InnerLoop) -> np.ndarray:
@@ -229,11 +229,17 @@ class VehicleAutopilot:
 
     def __init__(self, index: int, origin: tuple, a_sp0, yaw_sp: float = 0.0,
                  control_overrides: dict | None = None, estimator_params: dict | None = None,
-                 hte_params: dict | None = None):
+                 hte_params: dict | None = None, nominal_values: dict | None = None):
+        """``nominal_values``: the vehicle model the control chain assumes (``nominal.py`` names:
+        VEH_MASS, VEH_J*, ROT_KT, ROT_KQ, ROT_ARM, ROT_OMEGA_MIN/MAX, ROT_TAU, ROT_RHO_*; each
+        range-checked, the rest at their defaults; read once, at start)."""
         self.index = index
         self.origin = tuple(float(c) for c in origin)
+        nv = {k: p.default for k, p in NOMINAL.items()}
+        nv.update({k: NOMINAL[k].check(x) for k, x in (nominal_values or {}).items() if k in NOMINAL})
+        self.nominal = nv
         self.estimator = Estimator(estimator_params)
-        self.inner = InnerLoop(control_overrides)
+        self.inner = InnerLoop(control_overrides, nv)
         self.a_sp = np.array(a_sp0, dtype=float)
         self.yaw_sp = float(yaw_sp)
         self._t_ctrl: float | None = None
@@ -249,7 +255,6 @@ class VehicleAutopilot:
         self.rotor_cmd = np.zeros(8)
         self.inner_rate_hz = CONTROL_PARAMS["MC_RATE_HZ"].default  # Hz
         self.inner_period = 1.0 / self.inner_rate_hz  # s
-        nv = {k: p.default for k, p in NOMINAL.items()}
         self._rho_ref = nv["ROT_RHO_REF"]
         self._rho_comp = nv["ROT_RHO_COMP"] > 0.5
         self._ctl = _pack_inner(self.inner)
@@ -263,7 +268,7 @@ class VehicleAutopilot:
         hv = hte.values(hte_params)
         self.nominal_hover_thrust = float(acc[AC_MASS] * (acc[AC_G] - self.a_sp[2]))  # N
         self.hte_cfg = hte.config(hv, self.nominal_hover_thrust, float(acc[AC_G]),
-                                  max_collective_thrust({k: p.default for k, p in NOMINAL.items()}),
+                                  max_collective_thrust(nv),
                                   float(self.inner_rate_hz))
         self.hte_state = hte.new_state(hv, self.hte_cfg, self.nominal_hover_thrust)
         # the kernels this object calls (numba dispatchers; ``bind_kernels`` makes them direct)
@@ -386,8 +391,8 @@ class VehicleAutopilot:
         v = cp.values({k: x for k, x in overrides.items() if k in cp.PARAMS})
         inn = self.inner
         inn.att_cfg[...] = cp.attitude_config(v)
-        inn.rate_cfg[...] = cp.rate_config(v)
-        acc = cp.accel_config(v)
+        inn.rate_cfg[...] = cp.rate_config(v, cp.inertia_of(self.nominal))
+        acc = cp.accel_config(v, self.nominal)
         for k in (cp.AC_TILT, cp.AC_TMIN, cp.AC_TMAX):
             inn.acc_cfg[k] = acc[k]
         inn.lag_gain = v["MC_LAG_COMP"]

@@ -248,6 +248,9 @@ class FormationNodeCore:
             raise ValueError(f"formation node agent {agent}: allowed 1 or 2")
         self.agent = agent
         self.core = FormationCore(controller if agent == 1 else "baseline", values, unmatched)
+        if swing_params is None:  # the nominal model the formation was given (VEH_MASS, CABLE_LEN, drags, ...)
+            from autopilot.formation.swing_estimator import NOMINAL_KEYS
+            swing_params = {k: v for k, v in (values or {}).items() if k in NOMINAL_KEYS}
         self.swing = SwingEstimator(swing_params)
         self.zeta = 0.0
         self.zeta_dot = 0.0

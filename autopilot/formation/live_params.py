@@ -38,7 +38,12 @@ def formation_values(values: dict, separation) -> dict:
     """The formation's parameter values from a vehicle's store (``ParamServer.values``): the
     nominal.py names, with the run's separation gamma_bar (N, E) [m] as the nodes take it."""
     out = {k: float(v) for k, v in values.items() if k in NOMINAL}
-    out.update({"FORM_GAMMA_X": float(separation[0]), "FORM_GAMMA_Y": float(separation[1])})
+    for name, sep in (("FORM_GAMMA_X", separation[0]), ("FORM_GAMMA_Y", separation[1])):
+        given = out.get(name, NOMINAL[name].default)
+        if given != NOMINAL[name].default and given != float(sep):
+            raise ValueError(f"{name} = {given:g} m: the separation is the scenario's separation_ned_m "
+                             f"({float(separation[0]):g}, {float(separation[1]):g}) m; set it there")
+        out[name] = float(sep)
     return out
 
 

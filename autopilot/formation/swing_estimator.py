@@ -95,6 +95,7 @@ PARAMS = table(
 N_PRM = 29
 _NOMINAL_KEYS = ("VEH_MASS", "LOAD_MASS", "CABLE_LEN", "ROT_TAU", "AIR_DENSITY", "LOAD_CD", "LOAD_AREA",
                  "VEH_DRAG_AX", "VEH_DRAG_AY", "VEH_DRAG_AZ", "ROT_HCOEF", "ROT_KT")
+NOMINAL_KEYS = _NOMINAL_KEYS  # the nominal.py names the estimator reads
 N_ROTORS = rotor_positions().shape[0]  # 8, the octa-X of autopilot/nominal.py
 _SWG_KEYS = ("SWG_ACC_NSE", "SWG_ATT_NSE", "SWG_POS_NSE", "SWG_Q_ACC", "SWG_Q_BIAS",
              "SWG_INIT_RATE", "SWG_INIT_BIAS", "SWG_RATE_OK", "SWG_TEN_MIN", "SWG_GATE",

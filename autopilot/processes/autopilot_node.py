@@ -228,7 +228,10 @@ class Node:
             self.hil_token = hil.token_from(a.hil_token)  # --hil-token, else the environment's
         except hil.TokenError as e:
             raise SystemExit(str(e)) from None
-        self.params = ParamServer(values=_parse_params(a.param))
+        try:
+            self.params = ParamServer(values=_parse_params(a.param))
+        except (KeyError, ValueError) as e:
+            raise SystemExit(f"--param: {e}") from None
         self.missions = MissionProtocol(retry_timeout_s=self.params.get("MIS_RETRY_TOUT"),
                                         max_retries=int(self.params.get("MIS_RETRY_MAX")),
                                         limits=lambda: MissionLimits.from_params(self.params.values, self.origin))
@@ -244,8 +247,13 @@ class Node:
         self.battery = BatteryModel(self.params.values)  # BATTERY_STATUS: fed by the commanded shaft power
         if a.signing_key:
             self.log(f"MAVLink signing on (key file {a.signing_key}): unsigned commands and writes are refused")
-        values = {"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]}
-        fc = FormationCore("baseline", values)
+        # the trim and slots from the nominal model the formation nodes are given (--param VEH_MASS, LOAD_MASS, ...)
+        try:
+            fc = FormationCore("baseline", live_params.formation_values(self.params.values, a.separation))
+        except ValueError as e:
+            raise SystemExit(f"--param: {e}") from None
+        for name, sep in (("FORM_GAMMA_X", a.separation[0]), ("FORM_GAMMA_Y", a.separation[1])):
+            self.params.store(name, sep)  # served as flown: the run's separation
         self.slot = fc.slots[self.i]
         self.start_reference = np.array(a.start_reference, float)
         self.a_trim = fc.trim_setpoint(self.agent, self.start_reference)

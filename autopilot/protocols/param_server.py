@@ -43,6 +43,7 @@ from autopilot.nominal import LIVE_FORMATION, START_ONLY_REASON
 from autopilot.protocols.message_requests import statustext  # whole texts: the link chunks them
 from autopilot.protocols.mission_protocol import MAX_RETRIES, RETRY_TIMEOUT_S
 from autopilot.params import MISSION_LIMITS, ParamSpec, table
+from contract import timing
 from contract.param_encoding import decode, encode
 
 PARAMS = table(
@@ -131,6 +132,9 @@ class ParamServer:
         self._lists: dict = {}  # sender -> index of the next PARAM_VALUE of its list
         for name, v in (values or {}).items():
             self.set(name, v)
+        # the rates are the lockstep's structure (contract/timing.py): another value is refused at start,
+        # with the reason, instead of being served and ignored
+        timing.check_rates(self.values["MC_RATE_HZ"], self.values["FORM_RATE_HZ"])
 
     # --- owner interface ---
     def on_change(self, callback) -> None:
