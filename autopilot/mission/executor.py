@@ -63,16 +63,17 @@ def mission_options(values: dict) -> dict:
             "acceptance": ACCEPTANCE_MODES[int(values.get("MIS_ACC_MODE", 0))],
             "timeout_payload": TIMEOUT_PAYLOAD[int(values.get("MIS_TOUT_PAYLD", 0))],
             "rtl_return_alt_m": float(values.get("RTL_RETURN_ALT", RTL_RETURN_ALT_M)),
-            "rtl_descend_alt_m": float(values.get("RTL_DESCEND_ALT", RTL_DESCEND_ALT_M))}
+            "rtl_descend_alt_m": float(values.get("RTL_DESCEND_ALT", RTL_DESCEND_ALT_M)),
+            "default_speed_m_s": float(values.get("MPC_XY_CRUISE", 0.0))}
 
 
-def _new_speed(current: float, param2: float) -> float:
+def _new_speed(current: float, param2: float, default: float = 0.0) -> float:
     """The reference speed [m/s] after a DO_CHANGE_SPEED with ``param2`` (-1: no change, -2: the
-    default, which is 0 = step, SPEC-NOTES §5)."""
+    default ``default``, MPC_XY_CRUISE: 0 = step, SPEC-NOTES §5)."""
     if param2 == SPEED_NO_CHANGE:
         return current
     if param2 == SPEED_DEFAULT:
-        return 0.0
+        return float(default)
     return float(param2)
 
 
@@ -175,7 +176,10 @@ class MissionExecutor:
 
     def __init__(self, items, home, slot_offset, start_reference, wp_timeout_s: float = 60.0, *,
                  default_radius_m: float = 0.5, acceptance: str = "slot", timeout_payload: str = "skip",
-                 rtl_return_alt_m: float = RTL_RETURN_ALT_M, rtl_descend_alt_m: float = RTL_DESCEND_ALT_M):
+                 rtl_return_alt_m: float = RTL_RETURN_ALT_M, rtl_descend_alt_m: float = RTL_DESCEND_ALT_M,
+                 default_speed_m_s: float = 0.0):
+        """``default_speed_m_s``: the reference speed [m/s] of legs before any DO_CHANGE_SPEED and
+        after one with param2 = -2 (MPC_XY_CRUISE; 0: steps, SPEC-NOTES §5)."""
         items = list(items)
         validate_mission(items)
         self.items = items
@@ -195,7 +199,10 @@ class MissionExecutor:
         self._targets = [item_local_ned(it, self.home) if it.command in (CMD_WAYPOINT, CMD_LOITER_TIME, CMD_TAKEOFF,
                                                                          CMD_LAND) else None for it in items]
         self._hold = np.asarray(start_reference, float).reshape(3).copy()  # reference when no waypoint is current
-        self._speed = 0.0
+        if not (0.0 <= default_speed_m_s < float("inf")):
+            raise ValueError(f"mission default speed {default_speed_m_s!r} m/s: allowed a finite speed >= 0 (MPC_XY_CRUISE)")
+        self.default_speed_m_s = float(default_speed_m_s)
+        self._speed = self.default_speed_m_s
         self._wp = None  # the current waypoint's state (dict)
         self._skip_payload = False
         self._t_prev = -math.inf
@@ -281,7 +288,7 @@ class MissionExecutor:
             if self._skip[k]:
                 continue  # the WPL home row
             if it.command == CMD_CHANGE_SPEED:
-                self._speed = _new_speed(self._speed, it.param2)
+                self._speed = _new_speed(self._speed, it.param2, self.default_speed_m_s)
                 events.append(MissionEvent("speed", k, self._speed))
             elif it.command == CMD_PAYLOAD_MASS:
                 events.append(MissionEvent("payload_skipped" if self._skip_payload else "payload_mass", k, float(it.param1)))
@@ -327,10 +334,10 @@ class MissionExecutor:
             self.started, self.finished, self.finished_at_s = True, False, None
             self._skip_payload = False
             before = self.items[:seq]
-            self._speed = 0.0
+            self._speed = self.default_speed_m_s
             for it in before:
                 if it.command == CMD_CHANGE_SPEED:
-                    self._speed = _new_speed(self._speed, it.param2)
+                    self._speed = _new_speed(self._speed, it.param2, self.default_speed_m_s)
             self.waypoint_index = sum(1 for k, it in enumerate(before) if self._is_move(k))
             if self.items:
                 stepped = self._advance(seq, t0, t, events)

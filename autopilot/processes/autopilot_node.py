@@ -396,7 +396,8 @@ class Node:
             if not (self.mode == "AUTO.MISSION" and running):
                 self._start_mission(self.start_seq if self.resume_seq is None else self.resume_seq, t_s)
             return
-        speed = self.mission.speed_m_s if self.mission is not None else 0.0  # a mode flies at the mission's speed
+        speed = (self.mission.speed_m_s if self.mission is not None  # a mode flies at the mission's speed
+                 else self.params.get("MPC_XY_CRUISE"))
         if self.mission is not None:  # the reference stops where it is (HOLD) or starts from there
             self.reference = (self.reference[0].copy(), np.zeros(3))
         self.mission, self.mode_run, self.mode = None, False, mode

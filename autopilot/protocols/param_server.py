@@ -66,6 +66,10 @@ PARAMS = table(
     ParamSpec("MIS_TOUT_PAYLD", 0.0, "-", 0.0, 1.0,
               "payload-mass items after a waypoint that timed out: 0 skipped (default: the load is only "
               "taken or dropped where the formation got to), 1 applied as if it had been reached"),
+    ParamSpec("MPC_XY_CRUISE", 0.0, "m/s", 0.0, 10.0,
+              "reference speed of a mission's legs before any DO_CHANGE_SPEED and after one with param2 -2 "
+              "(PX4 MPC_XY_CRUISE, whose default is 5 m/s; 0 here, the default: the reference steps to each "
+              "waypoint, SPEC-NOTES §5, as tc1 and tc2 fly); read at every mission start and mode change"),
     ParamSpec("MIS_RETRY_TOUT", RETRY_TIMEOUT_S, "s", 0.01, 10.0,
               "mission upload: resend MISSION_REQUEST_INT after this much simulation time (PX4: 0.25 s)"),
     ParamSpec("MIS_RETRY_MAX", float(MAX_RETRIES), "-", 0.0, 1000.0,
@@ -77,7 +81,7 @@ INTEGER_PARAMS = frozenset({"SYS_FAILURE_EN", "FORM_SP_DELAY", "MIS_ACC_MODE", "
 RUNTIME_PARAMS = frozenset({
     "SYS_FAILURE_EN",  # commands.CommandHandler reads it at every MAV_CMD_INJECT_FAILURE
     "MPC_USE_HTE",  # autopilot_node: VehicleAutopilot.use_hover_thrust_estimate
-    "MIS_WP_TOUT", "MIS_ACC_RAD", "MIS_ACC_MODE", "MIS_TOUT_PAYLD",  # read at every mission start
+    "MIS_WP_TOUT", "MIS_ACC_RAD", "MIS_ACC_MODE", "MIS_TOUT_PAYLD", "MPC_XY_CRUISE",  # read at every mission start
     "MIS_RETRY_TOUT", "MIS_RETRY_MAX",  # autopilot_node: MissionProtocol.retry_timeout_s / max_retries
     "BAT1_V_CHARGED", "BAT1_V_EMPTY", "BAT1_ETA",  # autopilot_node: BatteryModel.set_param
 }) | frozenset(control_params.PARAMS) - {"MC_RATE_HZ"} | frozenset(MISSION_LIMITS) | frozenset(LIVE_FORMATION) \

@@ -252,4 +252,28 @@ def test_mission_options_map_the_served_parameters():
     from autopilot.mission.executor import mission_options
     assert mission_options({"MIS_ACC_MODE": 3.0, "MIS_TOUT_PAYLD": 1.0, "MIS_ACC_RAD": 0.7}) == {
         "default_radius_m": 0.7, "acceptance": "centre-horizontal", "timeout_payload": "apply",
-        "rtl_return_alt_m": 60.0, "rtl_descend_alt_m": 20.0}  # RTL_RETURN_ALT, RTL_DESCEND_ALT defaults
+        "rtl_return_alt_m": 60.0, "rtl_descend_alt_m": 20.0,  # RTL_RETURN_ALT, RTL_DESCEND_ALT defaults
+        "default_speed_m_s": 0.0}  # MPC_XY_CRUISE's default: steps (tc1, tc2)
+
+
+def test_a_plan_without_change_speed_flies_the_cruise_speed():
+    """MPC_XY_CRUISE 2 m/s (PX4 flies a plan without DO_CHANGE_SPEED at its cruise speed): the 30 m
+    leg is the smoothstep of duration 30 m / 2 m/s = 15 s (SPEC-NOTES §2): half way at 7.5 s, peak
+    speed 1.5 x 2 m/s at mid-leg (d/dt of 3 s^2 - 2 s^3 at s = 1/2: 1.5 / T), no jump; 0 (the
+    default) steps as before."""
+    from autopilot.mission.executor import mission_options
+    steps = [("waypoint", (30.0, 0.0, -50.0), 0.0, 0.5), ("speed", 4.0), ("speed", -2.0),
+             ("waypoint", (0.0, 0.0, -50.0), 0.0, 0.5)]
+    items = items_from_local(steps, HOME)
+    ex = MissionExecutor(items, HOME, SLOT1, [0.0, 0.0, -50.0], 60.0,
+                         **mission_options({"MPC_XY_CRUISE": 2.0}))
+    ex.start(0.0)
+    r, v, jump, _ = ex.update(0.0, np.zeros(3))
+    assert np.all(jump == 0.0) and r[0] == pytest.approx(0.0, abs=Q)
+    r, v, _, _ = ex.update(7.5, np.zeros(3))
+    assert r[0] == pytest.approx(15.0, abs=2 * Q) and v[0] == pytest.approx(1.5 * 2.0, rel=1e-6)
+    assert ex.speed_m_s == 2.0
+    step = MissionExecutor(items, HOME, SLOT1, [0.0, 0.0, -50.0], 60.0, **mission_options({}))
+    step.start(0.0)
+    r, v, jump, _ = step.update(0.0, np.zeros(3))
+    assert jump[0] == pytest.approx(30.0, abs=Q)  # MPC_XY_CRUISE 0: the reference steps (SPEC-NOTES §5)
