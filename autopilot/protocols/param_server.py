@@ -138,7 +138,8 @@ class ParamServer:
             self.set(name, v)
         # the rates are the lockstep's structure (contract/timing.py): another value is refused at start,
         # with the reason, instead of being served and ignored
-        timing.check_rates(self.values["MC_RATE_HZ"], self.values["FORM_RATE_HZ"])
+        if "MC_RATE_HZ" in self.values and "FORM_RATE_HZ" in self.values:
+            timing.check_rates(self.values["MC_RATE_HZ"], self.values["FORM_RATE_HZ"])
 
     # --- owner interface ---
     def on_change(self, callback) -> None:

@@ -1,7 +1,7 @@
 """Fuzzing the Zenoh message decoders (``autopilot/protocols/messages.py``; issue 12: hostile
 input never crashes).
 
-Each decoder (Estimate, Reference, Setpoint, L1Share) gets random bytes, valid messages with a
+Each decoder (Estimate, Reference, Setpoint, L1Share, ParamUpdate) gets random bytes, valid messages with a
 wrong length, version, type or agent, and valid layouts with NaN / inf / extreme fields.
 Property: the only error is the documented ``MessageError`` (a ValueError naming the message and
 what was wrong), and what decodes has finite fields and re-encodes to the same bytes.
@@ -16,12 +16,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from autopilot.protocols.messages import VERSION, Estimate, L1Share, MessageError, Reference, Setpoint
+from autopilot.protocols.messages import PARAM_SLOTS, VERSION, Estimate, L1Share, MessageError, ParamUpdate, Reference, Setpoint
 
 FUZZ = settings(max_examples=150, derandomize=True, deadline=None, database=None,
                 suppress_health_check=[HealthCheck.too_slow])
 HEADER = struct.Struct("<BBBBIQ")  # version, type, agent, flags, seq, time_usec (messages.py)
-KINDS = {Estimate: 1, Reference: 2, Setpoint: 3, L1Share: 4}  # class -> message type byte
+KINDS = {Estimate: 1, Reference: 2, Setpoint: 3, L1Share: 4, ParamUpdate: 5}  # class -> message type byte
 f64 = st.floats()  # NaN, inf, extremes
 kinds = st.sampled_from(list(KINDS))
 
@@ -97,14 +97,16 @@ def test_valid_messages_round_trip(cls, vals, seq, t, agent):
         m = Reference(t, v[0:3], v[3:6], v[6:9], int(np.clip(v[9], -1e15, 1e15)), bool(seq & 1), seq, v[10])
     elif cls is Setpoint:
         m = Setpoint(agent, t, v[0:3], v[3], v[4:7], v[7:9], seq % 3, seq)
-    else:
+    elif cls is L1Share:
         m = L1Share(t, v[0:3], seq)
+    else:
+        m = ParamUpdate(agent, t, seq & (2 ** PARAM_SLOTS - 1), np.resize(v, PARAM_SLOTS), seq)
     buf = m.encode()
     back = cls.decode(buf)
     assert back.encode() == buf and back.time_usec == t and back.seq == seq
 
 
-@pytest.mark.parametrize("cls, agent", [(Estimate, 7), (Setpoint, 0), (Reference, 2), (L1Share, 1)])
+@pytest.mark.parametrize("cls, agent", [(Estimate, 7), (Setpoint, 0), (Reference, 2), (L1Share, 1), (ParamUpdate, 3)])
 def test_a_wrong_agent_is_a_message_error(cls, agent):
     """Found by this suite: the agent byte was not checked (an Estimate from agent 7 decoded)."""
     buf = _layout(cls, VERSION, KINDS[cls], agent, 0, 0, 0, np.zeros(cls.N))
