@@ -200,7 +200,8 @@ class MissionExecutor:
                                                                          CMD_LAND) else None for it in items]
         self._hold = np.asarray(start_reference, float).reshape(3).copy()  # reference when no waypoint is current
         if not (0.0 <= default_speed_m_s < float("inf")):
-            raise ValueError(f"mission default speed {default_speed_m_s!r} m/s: allowed a finite speed >= 0 (MPC_XY_CRUISE)")
+            raise ValueError(f"mission default speed {default_speed_m_s!r} m/s: allowed a finite speed >= 0 "
+                             "(MPC_XY_CRUISE)")
         self.default_speed_m_s = float(default_speed_m_s)
         self._speed = self.default_speed_m_s
         self._wp = None  # the current waypoint's state (dict)
