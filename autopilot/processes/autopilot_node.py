@@ -71,7 +71,11 @@ from autopilot.mission.modes import mode_items  # noqa: E402
 from autopilot.mission.checks import MissionLimits  # noqa: E402
 from autopilot.protocols.mission_protocol import MissionProtocol, MissionSetCurrent  # noqa: E402
 from autopilot.nominal import PARAMS as NOMINAL  # noqa: E402
-from autopilot.protocols.param_server import ParamServer  # noqa: E402
+from autopilot.protocols.param_server import ParamRefused, ParamServer  # noqa: E402
+from autopilot.estimation import estimator_params  # noqa: E402
+from autopilot.formation import live_params  # noqa: E402
+from autopilot.links.param_link import VehicleParamLink  # noqa: E402
+from autopilot.nominal import LIVE_FORMATION  # noqa: E402
 from autopilot.params import parse_assignments  # noqa: E402
 from autopilot.control.vehicle import LIVE_CONTROL_PARAMS, VehicleAutopilot, vehicle_options  # noqa: E402
 from autopilot.formation.fallback import SetpointFollower  # noqa: E402
@@ -224,12 +228,16 @@ class Node:
             self.hil_token = hil.token_from(a.hil_token)  # --hil-token, else the environment's
         except hil.TokenError as e:
             raise SystemExit(str(e)) from None
-        self.params = ParamServer(values=_parse_params(a.param))
+        try:
+            self.params = ParamServer(values=_parse_params(a.param))
+        except (KeyError, ValueError) as e:
+            raise SystemExit(f"--param: {e}") from None
         self.missions = MissionProtocol(retry_timeout_s=self.params.get("MIS_RETRY_TOUT"),
                                         max_retries=int(self.params.get("MIS_RETRY_MAX")),
                                         limits=lambda: MissionLimits.from_params(self.params.values, self.origin))
         self.missions.runs_mission = self.agent == 1  # Agent 2 follows Agent 1's mission
         self.commands = CommandHandler(self.params, self.missions, runs_mission=self.agent == 1)
+        self.commands.before_start = True  # simulation time 0 until the first step (wait_ready polls on wall time)
         self.start_seq = 0  # the item AUTO.MISSION starts from (MISSION_SET_CURRENT before the start)
         self.gcs = GcsLink(self.i, self.agent, self.params, self.missions, self.commands,
                            bind=(a.host, a.local_port if a.local_port else ports.VEHICLE_PORT_BASE + self.i),
@@ -239,8 +247,13 @@ class Node:
         self.battery = BatteryModel(self.params.values)  # BATTERY_STATUS: fed by the commanded shaft power
         if a.signing_key:
             self.log(f"MAVLink signing on (key file {a.signing_key}): unsigned commands and writes are refused")
-        values = {"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]}
-        fc = FormationCore("baseline", values)
+        # the trim and slots from the nominal model the formation nodes are given (--param VEH_MASS, LOAD_MASS, ...)
+        try:
+            fc = FormationCore("baseline", live_params.formation_values(self.params.values, a.separation))
+        except ValueError as e:
+            raise SystemExit(f"--param: {e}") from None
+        for name, sep in (("FORM_GAMMA_X", a.separation[0]), ("FORM_GAMMA_Y", a.separation[1])):
+            self.params.store(name, sep)  # served as flown: the run's separation
         self.slot = fc.slots[self.i]
         self.start_reference = np.array(a.start_reference, float)
         self.a_trim = fc.trim_setpoint(self.agent, self.start_reference)
@@ -250,6 +263,9 @@ class Node:
         self.controls = np.zeros(16, dtype=np.float32)  # HIL_ACTUATOR_CONTROLS.controls of this step
         self.zenoh = ZenohLink(a.namespace, self.i, a.zenoh_base_port, a.zenoh_router, log_prefix=self.tag)
         self.setpoints = self.zenoh.inbox("setpoint", self.agent, Setpoint.decode, ahead_usec=AHEAD_USEC)
+        self.live = VehicleParamLink(self.zenoh, self.agent, self.tag)  # formation parameters in flight
+        self.params.add_check(self._check_param)
+        self.formation_stamp = -1  # us, the last formation step's stamp (its Estimate is out); -1: none yet
         self.alive_token = declare_alive(self.zenoh, f"autopilot{self.agent}")
         self.armed = False
         self.mission: MissionExecutor | None = None
@@ -287,10 +303,28 @@ class Node:
     def log(self, text: str) -> None:
         print(f"{self.tag} {text}", file=sys.stderr, flush=True)
 
+    def _check_param(self, name: str, value: float) -> None:
+        """Before a formation parameter is stored: ParamRefused with the reason if the formation
+        could not fly the new set (``live_params.check``)."""
+        if name in LIVE_FORMATION:
+            values = live_params.formation_values(self.params.values, self.a.separation)
+            values[name] = value
+            try:
+                live_params.check(values)
+            except ValueError as e:
+                raise ParamRefused(f"{name} {value:g} refused: {e}") from None
+
     def _param_changed(self, name: str, value: float) -> None:
         """A PARAM_SET the vehicle applies in flight (param_server.RUNTIME_PARAMS; the others are
         refused by the server: they act at start only, issue 13)."""
-        if name == "MIS_RETRY_TOUT":
+        if name in LIVE_FORMATION:  # both formation nodes, from the next formation step on
+            stamp = 0 if self.formation_stamp < 0 else self.formation_stamp + PERIOD_USEC
+            self.live.publish(name, value, stamp)
+            self.log(f"{name} = {value:g}: to the formation nodes from t = {stamp * 1e-6:.2f} s")
+        elif name in estimator_params.LIVE:
+            self.ap.estimator.set_param(name, value)
+            self.log(f"{name} = {value:g}: applied to the estimator from the next sensor sample")
+        elif name == "MIS_RETRY_TOUT":
             self.missions.retry_timeout_s = float(value)
         elif name == "MIS_RETRY_MAX":
             self.missions.max_retries = int(value)
@@ -362,7 +396,8 @@ class Node:
             if not (self.mode == "AUTO.MISSION" and running):
                 self._start_mission(self.start_seq if self.resume_seq is None else self.resume_seq, t_s)
             return
-        speed = self.mission.speed_m_s if self.mission is not None else 0.0  # a mode flies at the mission's speed
+        speed = (self.mission.speed_m_s if self.mission is not None  # a mode flies at the mission's speed
+                 else self.params.get("MPC_XY_CRUISE"))
         if self.mission is not None:  # the reference stops where it is (HOLD) or starts from there
             self.reference = (self.reference[0].copy(), np.zeros(3))
         self.mission, self.mode_run, self.mode = None, False, mode
@@ -420,6 +455,7 @@ class Node:
             mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
             mavlink.MAV_STATE_ACTIVE, 3))
         self.commands.in_flight = True  # from the first step on, a disarm would be a lie: refused
+        self.commands.before_start = False
         self.log("ready: armed and mission started" if not self.a.serve else "ready (serve mode)")
 
     def _status(self) -> VehicleStatus:
@@ -478,6 +514,9 @@ class Node:
         """The part of a formation step the reply waits for: scheduled failures and payload-mass
         items go to the simulator before it integrates (as the in-process runner applies them),
         the estimate is taken, the setpoint stamped t_k - FORM_SP_DELAY T is awaited and applied."""
+        self.formation_stamp = t_us
+        if t_us == 0:  # formation parameters set before the start: again, the nodes surely subscribed
+            self.live.republish(0)
         for f in [f for f in self.failures if f.activation_time_s <= t + 1e-9]:
             self.failures.remove(f)
             self.hil.send(f.to_command_long(self.i))
@@ -522,6 +561,9 @@ class Node:
         used from the next step on), ground-station messages in, telemetry out."""
         if self.sp_delay:
             self._publish(self.last_outputs)
+        for name, value in self.live.peer_changes():  # the other vehicle's formation parameters
+            self.params.store(name, value)
+            self.log(f"{name} = {value:g} set on the other vehicle: stored")
         self._actions(self._poll_gcs(t_us), t)
         kq = self.params.get("ROT_KQ") * self.ap.density_ratio
         self.battery.step(kq * float(np.sum(np.abs(self.ap.rotor_cmd) ** 3)), PERIOD_USEC * 1e-6)  # P = k_Q sum w^3
