@@ -6,7 +6,9 @@ run, where the lockstep's wall time goes (the simulator's and the autopilots' lo
 step), the CPU of each process, and the real-time factor as 'NN.Nx real time'. For a
 function-level profile of each process see benchmarks/profile_sitl.py, for the
 cross-process timeline of the steps benchmarks/trace_sitl.py.
-Usage: python benchmarks/bench_sitl.py [--seconds 50] [--port-offset 20]
+``--formation composed`` runs each formation node inside its vehicle's autopilot process
+(three processes instead of five, ``slung sitl --formation composed``).
+Usage: python benchmarks/bench_sitl.py [--seconds 50] [--port-offset 20] [--formation separate|composed]
 """
 import argparse
 import dataclasses
@@ -24,18 +26,22 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=50.0, help="simulated time [s]")
     ap.add_argument("--scenario", default="tc1")
     ap.add_argument("--port-offset", type=int, default=20)
+    ap.add_argument("--formation", choices=("separate", "composed"), default="separate",
+                    help="formation nodes as their own processes or composed into the autopilots")
     args = ap.parse_args()
     s = dataclasses.replace(load_scenario(args.scenario), duration_s=args.seconds)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        startup = run_sitl(s, "l1", 1, Path(tmp), port_offset=args.port_offset, progress=False).startup_s
+        startup = run_sitl(s, "l1", 1, Path(tmp), port_offset=args.port_offset, progress=False,
+                           formation=args.formation).startup_s
         total = time.perf_counter() - t0
         summary = json.loads((Path(tmp) / "sim" / "simulator_summary.json").read_text())
         cpu = json.loads((Path(tmp) / "processes.json").read_text())
+        e_p_av = json.loads((Path(tmp) / "indicators.json").read_text())["e_p_av"]
         phases = {n: [line for line in (Path(tmp) / "logs" / f"{n}.log").read_text().splitlines()
                       if "wall us per step" in line] for n in ("autopilot1", "autopilot2")}
     lockstep = summary["wall_s"]
-    print(f"start-up (5 processes, heartbeats): {startup:.2f} s")
+    print(f"formation nodes: {args.formation}; start-up ({len(cpu)} processes, heartbeats): {startup:.2f} s")
     print(f"lockstep: {args.seconds:.0f} s simulated in {lockstep:.2f} s wall; simulator CPU "
           f"{summary['cpu_us_per_step']:.0f} us per step; whole command {total:.1f} s")
     print("simulator's loop, wall us per step: " + ", ".join(f"{k} {v:.0f}" for k, v in summary["wall_us_per_step"].items()))
@@ -46,6 +52,7 @@ def main() -> None:
     print("CPU per process over the whole run (user + system, s):")
     for name, c in cpu.items():
         print(f"  {name:12s} {c['user_s'] + c['system_s']:7.2f}")
+    print(f"e_p_av {e_p_av!r} m (slung run's for the same cut: the bits do not depend on the mode)")
     print(f"{args.seconds / lockstep:.1f}x real time")
 
 

@@ -189,10 +189,11 @@ def cmd_sitl(a) -> int:
         print(f"slung sitl: live view on ws://127.0.0.1:{os.environ[LIVE_PORT_ENV]} (Foxglove: Open connection)",
               file=sys.stderr)
     speed = 1.0 if a.realtime else (a.speed if a.speed is not None else (1.0 if a.serve else 0.0))
-    print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
+    print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed}, {a.formation} formation nodes "
+          f"-> {out}", file=sys.stderr)
     res = run_sitl(s, a.controller, a.seed, out, port_offset=a.port_offset, serve=a.serve, speed=speed,
                    profile=a.profile, params=_params(a), signing=a.signing == "on",
-                   signing_passphrase=a.signing_passphrase)
+                   signing_passphrase=a.signing_passphrase, formation=a.formation)
     _write_run(res, out)
     if a.mcap:  # Foxglove (reports/mcap.py): ~0.6 ms per row, so only when asked
         write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)
@@ -268,6 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sim/wall time ratio, or 'max' (= 0: as fast as possible); default: max, 1 with --serve "
                         "(real time, as PX4 SITL)")
     p.add_argument("--realtime", action="store_true", help="same as --speed 1")
+    p.add_argument("--formation", choices=("separate", "composed"), default="separate",
+                   help="each formation node as its own process (separate, default) or composed into its "
+                        "vehicle's autopilot process (same code and messages; Zenoh still between the vehicles)")
     p.add_argument("--port-offset", type=int, default=0,
                    help=f"add this to every default port ({ports.HIL_PORT_BASE}+i, {ports.GCS_PORT}, "
                         f"{ports.VEHICLE_PORT_BASE}+i; Zenoh {ports.ZENOH_PORT_BASE} + "

@@ -32,6 +32,14 @@ ROLE_NAMES = ("autopilot1", "autopilot2", "formation1", "formation2", "ground") 
 PUBLISHES = {0: (("estimate", 1), ("reference", None)), 1: (("estimate", 2),),
              2: (("setpoint", 1), ("l1_share", 2)), 3: (("setpoint", 2),), 4: ()}
 TOKENS = {0: "autopilot1", 1: "autopilot2", 2: "formation1", 3: "formation2", 4: None}  # liveliness token names
+# ``slung sitl --formation composed``: formation node i runs inside autopilot i's process, on its
+# session, which then publishes both roles' topics and declares both tokens
+COMPOSED_OWNER = {2: 0, 3: 1}
+
+
+def owned_roles(role: int, composed: bool = False) -> set:
+    """The roles whose topics and tokens the session of ``role`` owns."""
+    return {role} | ({r for r, owner in COMPOSED_OWNER.items() if owner == role} if composed else set())
 
 
 class ZenohAuthError(ValueError):
@@ -43,16 +51,18 @@ def _topic_key(namespace: str, topic: str, agent) -> str:
     return k if agent is None else f"{k}/{agent}"
 
 
-def write_credentials(folder: Path) -> Path:
+def write_credentials(folder: Path, composed: bool = False) -> Path:
     """A fresh set of per-run passwords: ``folder/zenoh_users.txt`` (Zenoh's dictionary) and
-    ``folder/zenoh_auth.json`` (what ``AUTH_ENV`` names). Returns the JSON's path."""
+    ``folder/zenoh_auth.json`` (what ``AUTH_ENV`` names; ``composed``: the formation nodes run
+    in their autopilots' processes, ``COMPOSED_OWNER``). Returns the JSON's path."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     passwords = {name: secrets.token_hex(16) for name in ROLE_NAMES}
     dictionary = folder / "zenoh_users.txt"
     auth = folder / "zenoh_auth.json"
     write_private(dictionary, "".join(f"{u}:{p}\n" for u, p in passwords.items()))
-    write_private(auth, json.dumps({"dictionary_file": str(dictionary.resolve()), "passwords": passwords}, indent=1))
+    write_private(auth, json.dumps({"dictionary_file": str(dictionary.resolve()), "passwords": passwords,
+                                    "composed": bool(composed)}, indent=1))
     return auth
 
 
@@ -74,16 +84,20 @@ def load_credentials(path: str | os.PathLike) -> dict:
         raise ZenohAuthError(f"{path}: 'passwords' must name every role {list(ROLE_NAMES)}")
     if not isinstance(d.get("dictionary_file"), str) or not Path(d["dictionary_file"]).is_file():
         raise ZenohAuthError(f"{path}: 'dictionary_file' {d.get('dictionary_file')!r} is not a file")
+    if not isinstance(d.get("composed", False), bool):
+        raise ZenohAuthError(f"{path}: 'composed' must be true or false, got {d.get('composed')!r}")
     return d
 
 
-def access_control(namespace: str) -> dict:
+def access_control(namespace: str, composed: bool = False) -> dict:
     """Zenoh's ACL block for a run: for each role, ingress puts on the other roles' keys and
-    liveliness tokens other than its own are denied."""
+    liveliness tokens other than its own are denied (``composed``: an autopilot's own include
+    its formation node's, ``COMPOSED_OWNER``)."""
     rules, subjects, policies = [], [], []
     for role, name in enumerate(ROLE_NAMES):
-        others = [_topic_key(namespace, t, a) for r, pubs in PUBLISHES.items() if r != role for t, a in pubs]
-        tokens = [f"{PREFIX}/v{VERSION}/{namespace}/alive/{n}" for r, n in TOKENS.items() if r != role and n]
+        mine = owned_roles(role, composed)
+        others = [_topic_key(namespace, t, a) for r, pubs in PUBLISHES.items() if r not in mine for t, a in pubs]
+        tokens = [f"{PREFIX}/v{VERSION}/{namespace}/alive/{n}" for r, n in TOKENS.items() if r not in mine and n]
         rules.append({"id": f"not_{name}_puts", "messages": ["put", "delete"], "flows": ["ingress"],
                       "permission": "deny", "key_exprs": others})
         rules.append({"id": f"not_{name}_tokens", "messages": ["liveliness_token"], "flows": ["ingress"],
@@ -100,7 +114,7 @@ def secure(cfg: dict, role: int, namespace: str, credentials: dict) -> dict:
     out = dict(cfg)
     out["transport"] = {"auth": {"usrpwd": {"user": name, "password": credentials["passwords"][name],
                                             "dictionary_file": credentials["dictionary_file"]}}}
-    out["access_control"] = access_control(namespace)
+    out["access_control"] = access_control(namespace, credentials.get("composed", False))
     return out
 
 

@@ -77,6 +77,7 @@ from autopilot.control.vehicle import LIVE_CONTROL_PARAMS, VehicleAutopilot, veh
 from autopilot.formation.fallback import SetpointFollower  # noqa: E402
 from autopilot.links.zenoh_link import AHEAD_USEC, ZenohLink, declare_alive, wait_alive  # noqa: E402
 from autopilot.processes.flight_log import open_flight_log  # noqa: E402
+from autopilot.processes.formation_node import ComposedFormation  # noqa: E402
 
 SENSOR_ID = hil.SENSOR.id
 # phases of the loop, timed per HIL step: waiting for (and parsing) the simulator's messages,
@@ -249,7 +250,11 @@ class Node:
         self.omega_max = NOMINAL["ROT_OMEGA_MAX"].default
         self.controls = np.zeros(16, dtype=np.float32)  # HIL_ACTUATOR_CONTROLS.controls of this step
         self.zenoh = ZenohLink(a.namespace, self.i, a.zenoh_base_port, a.zenoh_router, log_prefix=self.tag)
-        self.setpoints = self.zenoh.inbox("setpoint", self.agent, Setpoint.decode, ahead_usec=AHEAD_USEC)
+        # --formation-node: the vehicle's formation node composed into this process (formation_node.py)
+        self.formation = ComposedFormation(a.formation_node, self.zenoh, self.agent, self.tag) if a.formation_node \
+            else None
+        self.setpoints = self.formation.setpoints if self.formation is not None else \
+            self.zenoh.inbox("setpoint", self.agent, Setpoint.decode, ahead_usec=AHEAD_USEC)
         self.alive_token = declare_alive(self.zenoh, f"autopilot{self.agent}")
         self.armed = False
         self.mission: MissionExecutor | None = None
@@ -466,6 +471,8 @@ class Node:
             self._after_formation_step(t_us, t)
             if self.flight_log is not None:
                 self.flight_log.step(self, t_us)
+        if self.formation is not None:  # composed: its step as soon as its inputs are in
+            self.formation.poll()
         t4 = time.perf_counter()
         if self.trace:  # start (HIL_SENSOR in), estimated, setpoint taken, replied, after-reply work done
             self.trace.add(k, t0, t1, t2, t3, t4)
@@ -530,6 +537,8 @@ class Node:
     def _publish(self, outputs) -> None:
         for topic, agent, payload in outputs:
             self.zenoh.publish(topic, agent, payload)
+            if self.formation is not None:  # composed: the same bytes to its own formation node
+                self.formation.hand_over(topic, agent, payload)
 
     def _wait_setpoint(self, stamp: int):
         """The formation Setpoint stamped ``stamp``, or None after --setpoint-timeout (at once while
@@ -659,7 +668,8 @@ class Node:
     def close(self) -> None:
         if self.steps:
             self.log(f"{self.steps} HIL steps; wall us per step: {self.phase_report()}")
-        for fn in (lambda: self.hil and self.hil.close(), self.gcs.close, self.zenoh.close,
+        for fn in (lambda: self.hil and self.hil.close(), self.gcs.close,
+                   lambda: self.formation and self.formation.close(), self.zenoh.close,
                    lambda: self.flight_log and self.flight_log.close()):
             try:
                 fn()
@@ -706,6 +716,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", metavar="FILE", default=None,
                     help="MAVLink 2 signing key file (64 hex characters = 32 bytes; 'slung gcs keygen FILE' makes one): "
                          "sign what the GCS link sends, refuse unsigned commands and writes (default: signing off)")
+    ap.add_argument("--formation-node", metavar="ARGS", default=None,
+                    help="run this vehicle's formation node composed into this process (slung sitl --formation "
+                         "composed), ARGS its options as one string (python -m autopilot.processes.formation_node "
+                         "--help; --agent must be this vehicle's); default: none (a separate process)")
     ap.add_argument("--ulog", metavar="FILE", default=None,
                     help="write the flight log (PX4 topics, parameters, STATUSTEXT) as ULog to FILE "
                          "(autopilot/processes/flight_log.py; default: none)")

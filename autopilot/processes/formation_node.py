@@ -26,6 +26,10 @@ period's inner-loop steps to compute it. ``--log FILE`` writes, as the run goes,
 step used and sent (``autopilot/protocols/message_log.py``; the SITL launcher builds its time series
 from them).
 
+The step itself is :class:`autopilot.processes.formation_component.FormationComponent`, the
+one piece of code this process's loop and a composed node (``slung sitl --formation composed``:
+the component inside its vehicle's autopilot process, :func:`composed_formation`) both run.
+
 Fault injection for tests (deterministic, simulation time): ``--drop-share-window START END``
 makes node 1 withhold the L1 share for the stamps START <= t < END [s] (a cut of Agent 1's L1
 messages to Agent 2; node 1 logs the start and the end of the cut). ``--forge-estimate T AGENT
@@ -35,74 +39,26 @@ forged sample would be (give it to both nodes; ``runner.run(forge=...)`` flies t
 from __future__ import annotations
 
 import argparse
+import shlex
 import signal
 import sys
-import time
 from pathlib import Path
 
-import numpy as np
-
-from autopilot.formation.core import FormationNodeCore
 from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
 from autopilot.params import parse_assignments
+from autopilot.processes.formation_component import (NODE_SPIN_S, ComponentOptions, FormationComponent,
+                                                     local_inbox, warm_up)
 from autopilot.processes.record_stream import RecordStream
-from autopilot.formation.fallback import LEVEL_BASELINE
-from autopilot.protocols.messages import E_POS, MODE_HOVER, Estimate, L1Share, Reference, Setpoint
+from autopilot.protocols.messages import Estimate, Reference, Setpoint, key
 from contract.exit_codes import EXIT_OK, exit_now
 from contract.ports import ZENOH_PORT_BASE
-from contract.step_trace import StepTrace
-from contract.timing import DECIMATION, PERIOD_USEC, STEP_USEC
-from autopilot.links.zenoh_link import (ROLE_FORMATION_1, ROLE_FORMATION_2, SPIN_S, Inbox, ZenohLink, declare_alive,
-                                  wait_alive)
-
-RESEND_S = 0.1  # s (wall) without the next step's data: publish this node's last outputs again
-NODE_SPIN_S = 0.0  # s, default polling of a wait: data comes ~5 inner steps after the last outputs (block)
+from autopilot.links.zenoh_link import (AHEAD_USEC, ROLE_FORMATION_1, ROLE_FORMATION_2, ZenohLink, declare_alive,
+                                        wait_alive)
 
 
 class Stopped(Exception):
     """SIGTERM / SIGINT: leave the loop at once."""
-
-
-def warm_up(agent: int, controller: str, values: dict, unmatched: str) -> None:
-    """One step of a scratch FormationNodeCore at the nominal hover (the node's own core is not
-    touched): compiles or loads the numba cores before the lockstep, so the first formation
-    step costs what every step costs instead of up to a second of compilation."""
-    scratch = FormationNodeCore(agent, controller, values, unmatched)
-    g = np.array([values["FORM_GAMMA_X"], values["FORM_GAMMA_Y"], 0.0])
-    ref = np.array([0.0, 0.0, -20.0])
-    s1, s2 = (Estimate(i, 0, ref + sign * 0.5 * g, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]),
-                       np.array([0.0, 0.0, -9.80665]), 0.0) for i, sign in ((1, 1.0), (2, -1.0)))
-    scratch.step(0.0, s1, s2, ref, np.zeros(3), None, share=np.zeros(3) if agent == 2 else None)
-    scratch.step(0.01, s1, s2, ref, np.zeros(3), None, share=np.zeros(3) if agent == 2 else None)
-
-
-def wait_or_resend(box, stamp: int, timeout_s: float, resend, spin_s: float = SPIN_S):
-    """``box.wait(stamp, timeout_s)`` in slices of RESEND_S, calling ``resend()`` between them.
-
-    Lockstep makes a lost sample a stall: nobody moves on until it is there. The node's outputs
-    of the previous step are published again while it waits (same stamp, same bytes: a receiver
-    keeps one message per stamp, so a duplicate changes nothing), which heals a sample lost to
-    Zenoh at start-up (seen: a step-0 Estimate reaching the recorder but not the nodes)."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        left = deadline - time.monotonic()
-        msg = box.wait(stamp, max(0.0, min(RESEND_S, left)), spin_s)
-        if msg is not None or left <= RESEND_S:
-            return msg
-        resend()
-
-
-def wait_share(share_box: Inbox, setpoint_1_box: Inbox, stamp: int, timeout_s: float, spin_s: float = SPIN_S):
-    """Node 2: (the L1Share stamped ``stamp`` or None, heard). The share is None when it is
-    missing: node 1's Setpoint of the same stamp came without it (both boxes share one channel
-    and the share precedes the setpoint on node 1's session, so the share would be there), or
-    neither came within ``timeout_s`` s of wall time (heard False: node 1 is silent). The normal
-    path returns as the share arrives."""
-    share_box.channel.wait_until(lambda: share_box.has(stamp) or setpoint_1_box.has(stamp), timeout_s, spin_s)
-    sp1 = setpoint_1_box.take(stamp)
-    share = share_box.take(stamp)
-    return share, share is not None or sp1 is not None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -136,17 +92,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def forged(e: Estimate, offset_m) -> Estimate:
-    """A copy of Estimate ``e`` with its position moved by ``offset_m`` (3,) [m] NED (the
-    runner's ``forge`` does the same)."""
-    values = e.values.copy()
-    values[E_POS:E_POS + 3] += np.asarray(offset_m, float)
-    return Estimate.from_values(e.agent, e.time_usec, values, e.seq)
-
-
-def main(argv=None) -> int:
-    ap = build_parser()
-    a = ap.parse_args(argv)
+def options(ap: argparse.ArgumentParser, a) -> ComponentOptions:
+    """The component's options from the parsed arguments, checked (``ap.error`` names the option)."""
     if a.drop_share_window is not None:
         lo, hi = a.drop_share_window
         if a.agent != 1 or not 0.0 <= lo < hi:
@@ -154,49 +101,121 @@ def main(argv=None) -> int:
     drop_us = None if a.drop_share_window is None else tuple(round(x * 1e6) for x in a.drop_share_window)
     if a.forge_estimate is not None and (a.forge_estimate[1] not in (1.0, 2.0) or a.forge_estimate[0] < 0.0):
         ap.error(f"--forge-estimate: T >= 0 s and AGENT 1 or 2; got {a.forge_estimate[:2]}")
-    forge_us = None if a.forge_estimate is None else round(a.forge_estimate[0] * 1e6)
+    forge = None if a.forge_estimate is None else (round(a.forge_estimate[0] * 1e6), int(a.forge_estimate[1]),
+                                                   *a.forge_estimate[2:])
     if not 0.0 <= a.spin_us <= 1e5:
         ap.error(f"--spin-us {a.spin_us:g}: allowed 0 .. 100000 us")
-    spin_s = a.spin_us * 1e-6
-    expect_share = a.agent == 2 and a.controller == "l1"
-    tag = f"[formation {a.agent}]"
     try:
         given = ParamServer(values=parse_assignments(a.param)).values  # checks names and ranges
     except (KeyError, ValueError) as e:
         ap.error(str(e))
     values = {k: v for k, v in given.items() if k in NOMINAL}
     values.update({"FORM_GAMMA_X": a.separation[0], "FORM_GAMMA_Y": a.separation[1]})
-    mass_ff = values["FORM_MASS_FF"] > 0.5
-    node = FormationNodeCore(a.agent, a.controller, values, a.unmatched)
-    warm_up(a.agent, a.controller, values, a.unmatched)
+    return ComponentOptions(a.agent, a.controller, values, a.unmatched, a.data_timeout, a.share_timeout,
+                            a.spin_us * 1e-6, drop_us, forge)
+
+
+FINISH_S = 0.5  # s (wall) a composed node waits at the end for the inputs of its last stamp
+
+
+class ComposedFormation:
+    """A formation node composed into its vehicle's autopilot process (``autopilot_node
+    --formation-node "ARGS"``, ARGS this module's options): the same component on the
+    autopilot's Zenoh session, its own vehicle's Estimate (and Agent 1's Reference) taken in
+    memory from ``hand_over``, its Setpoint put into ``setpoints`` (the autopilot's setpoint
+    inbox, whose wait runs the step if it has not run yet); ``poll`` runs the step as soon as
+    its inputs are in. Its liveliness token is the node's (``formation<a>``)."""
+
+    def __init__(self, argstring: str, link, agent: int, log_prefix: str):
+        ap = build_parser()
+        ap.prog = "--formation-node"
+        a = ap.parse_args(shlex.split(argstring))
+        if a.agent != agent:
+            ap.error(f"--agent {a.agent}: a composed node is its own vehicle's (agent {agent})")
+        o = options(ap, a)
+        self.tag = f"{log_prefix} [formation {agent} composed]"
+        warm_up(o.agent, o.controller, o.values, o.unmatched)
+        self.local = {("estimate", agent): local_inbox(key(link.namespace, "estimate", agent), Estimate.decode)}
+        if agent == 1:
+            self.local[("reference", None)] = local_inbox(key(link.namespace, "reference"), Reference.decode)
+        self.setpoints = local_inbox(key(link.namespace, "setpoint", agent), Setpoint.decode,
+                                     ahead_usec=AHEAD_USEC, log_prefix=log_prefix)
+        self.record = RecordStream(a.log) if a.log else None
+        self.log_path = a.log
+        self.component = FormationComponent(o, link, self.tag, self.record, local=self.local,
+                                            own_setpoint=self.setpoints)
+        self.setpoints.channel.drive = self._drive
+        self.failed = False
+        self.alive_token = declare_alive(link, f"formation{agent}")
+        print(f"{self.tag} up: controller {o.controller}, in the autopilot's process", file=sys.stderr, flush=True)
+
+    def hand_over(self, topic: str, agent, payload: bytes) -> None:
+        """A message the autopilot publishes: its own vehicle's ones are the component's inputs too."""
+        box = self.local.get((topic, agent))
+        if box is not None:
+            box.put(payload)
+
+    def poll(self) -> None:
+        if not self.failed:
+            try:
+                self.component.poll()
+            except Exception as e:  # noqa: BLE001 (the separate node's process would have ended)
+                self._fail(e)
+
+    def _drive(self, ready, timeout_s: float) -> bool:
+        if self.failed:
+            return False
+        try:
+            return self.component.run_until(ready, timeout_s)
+        except Exception as e:  # noqa: BLE001
+            self._fail(e)
+            return False
+
+    def _fail(self, e: Exception) -> None:
+        """An error outside the formation core's own fallbacks: the composed node ends as a
+        separate one would (its liveliness token goes; no more setpoints: the vehicle holds
+        position, the other node flies the baseline), and the autopilot flies on."""
+        self.failed = True
+        print(f"{self.tag} ended ({type(e).__name__}: {e}) at t = {self.component.stamp / 1e6:.2f} s: "
+              "no more formation setpoints", file=sys.stderr, flush=True)
+        try:
+            self.alive_token.undeclare()
+        except Exception:  # noqa: BLE001 (best effort: the session may be closing)
+            pass
+
+    def close(self, finish_s: float = FINISH_S) -> None:
+        """The steps of the stamps its autopilot published but that were not needed before the
+        run ended (the last one: the simulator stops before the next HIL step would run it),
+        within ``finish_s`` of wall time, so that the log holds every stamp as a separate node's."""
+        last = self.local[("estimate", self.component.o.agent)].latest_stamp
+        if not self.failed:
+            try:
+                self.component.finish(last, finish_s)
+            except Exception as e:  # noqa: BLE001 (at the end: say so, close the rest)
+                print(f"{self.tag} last step: {type(e).__name__}: {e}", file=sys.stderr, flush=True)
+        if self.record is not None:
+            self.record.close()
+        print(f"{self.tag} stopped at t = {self.component.stamp / 1e6:.2f} s"
+              + (f"; {len(self.record)} messages in {self.log_path}" if self.record is not None else ""),
+              file=sys.stderr, flush=True)
+
+
+def main(argv=None) -> int:
+    ap = build_parser()
+    a = ap.parse_args(argv)
+    o = options(ap, a)
+    tag = f"[formation {a.agent}]"
+    warm_up(o.agent, o.controller, o.values, o.unmatched)
     link = ZenohLink(a.namespace, ROLE_FORMATION_1 if a.agent == 1 else ROLE_FORMATION_2,
                      a.zenoh_base_port, a.zenoh_router, log_prefix=tag)
-    ref_box = link.inbox("reference", None, Reference.decode)
-    share_box = sp1_box = None
-    if expect_share:
-        # one subscriber for the share, node 1's setpoint (their order) and the estimates: its key
-        # expression matches them all, so separate estimate subscribers would take each sample twice
-        share_box, sp1_box, *est = link.ordered_inboxes([("l1_share", 2, L1Share.decode), ("setpoint", 1, Setpoint.decode),
-                                                         ("estimate", 1, Estimate.decode), ("estimate", 2, Estimate.decode)])
-    else:
-        est = [link.inbox("estimate", i, Estimate.decode) for i in (1, 2)]
+    record = RecordStream(a.log) if a.log else None  # written as the run goes (record_stream.py)
+    comp = FormationComponent(o, link, tag, record)
     alive_token = declare_alive(link, f"formation{a.agent}")  # noqa: F841 (kept for the process's life)
     other = f"formation{3 - a.agent}"
     missing = wait_alive(link, [other], a.data_timeout)
     print(f"{tag} {other} " + ("not reachable on Zenoh within %g s: going on" % a.data_timeout if missing
                                else "reachable on Zenoh"), file=sys.stderr, flush=True)
     stop = {"flag": False}
-    last_out: list = []  # (topic, agent, payload) published at the last step, for wait_or_resend
-
-    resends = [0]
-
-    def resend():
-        for topic, agent, payload in last_out:
-            link.publish(topic, agent, payload)
-        resends[0] += 1
-        if last_out and resends[0] <= 3:
-            print(f"{tag} waiting for t = {stamp / 1e6:.2f} s: last outputs published again", file=sys.stderr,
-                  flush=True)
 
     def on_signal(signum, _frame):
         # raise, not only flag: the main thread may be inside an inbox wait of up to
@@ -207,104 +226,9 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     print(f"{tag} up: controller {a.controller}, namespace {a.namespace}", file=sys.stderr, flush=True)
-    record = RecordStream(a.log) if a.log else None  # written as the run goes (record_stream.py)
-    trace = StepTrace.from_env(f"formation{a.agent}", DECIMATION)  # benchmarks/trace_sitl.py (off by default)
-    stamp = 0
-    share_missing = False
-    share_seen = False
-    node1_silent = False  # node 1 sent nothing for a whole --share-timeout: do not wait for it each step
-    share_cut = False
-    bad_inputs = 0  # steps whose inputs the formation could not use (no setpoint sent)
-    seq = 0
     try:
         while not stop["flag"]:
-            w0 = time.perf_counter()
-            e1 = wait_or_resend(est[0], stamp, a.data_timeout, resend, spin_s)
-            e2 = wait_or_resend(est[1], stamp, a.data_timeout, resend, spin_s) if e1 is not None else None
-            ref = wait_or_resend(ref_box, stamp, a.data_timeout, resend, spin_s) if e2 is not None else None
-            if ref is None:
-                if stop["flag"]:
-                    break
-                print(f"{tag} no estimates/reference for t = {stamp / 1e6:.2f} s within {a.data_timeout} s; "
-                      "waiting (the autopilots hover on their own)", file=sys.stderr, flush=True)
-                # resynchronise on the newest stamp seen
-                newest = max(est[0].latest_stamp, est[1].latest_stamp, ref_box.latest_stamp)
-                if newest > stamp:
-                    stamp = newest
-                continue
-            w1 = time.perf_counter()
-            t = stamp * 1e-6
-            if forge_us is not None and stamp == forge_us:  # --forge-estimate: one forged sample
-                if a.forge_estimate[1] == 1.0:
-                    e1 = forged(e1, a.forge_estimate[2:])
-                else:
-                    e2 = forged(e2, a.forge_estimate[2:])
-                print(f"{tag} t = {t:.2f} s: forged estimate of agent {a.forge_estimate[1]:.0f} "
-                      f"(--forge-estimate)", file=sys.stderr, flush=True)
-            share = None
-            if share_box is not None:
-                # until node 1 has answered once, wait as long as for the estimates (start-up)
-                wait_s = 0.0 if node1_silent else a.share_timeout if share_seen else a.data_timeout
-                msg, heard = wait_share(share_box, sp1_box, stamp, wait_s, spin_s)
-                share_seen = True
-                if heard == node1_silent:
-                    print(f"{tag} formation node 1 " + ("heard again" if heard else f"silent for {wait_s:g} s")
-                          + f" at t = {t:.2f} s", file=sys.stderr, flush=True)
-                node1_silent = not heard
-                if msg is None:
-                    if not share_missing:
-                        print(f"{tag} L1 share missing at t = {t:.2f} s: flying the baseline alone",
-                              file=sys.stderr, flush=True)
-                    share_missing = True
-                else:
-                    share = msg.force
-                    if share_missing:
-                        print(f"{tag} L1 share back at t = {t:.2f} s", file=sys.stderr, flush=True)
-                    share_missing = False
-            w2 = time.perf_counter()
-            if mass_ff and ref.payload_mass_kg > 0.0 and ref.payload_mass_kg != node.trim_payload_mass:
-                node.set_payload_mass(ref.payload_mass_kg)  # FORM_MASS_FF: the mission's USER_1 fired
-                print(f"{tag} trim forces for a {ref.payload_mass_kg:.1f} kg payload from t = {t:.2f} s "
-                      "(FORM_MASS_FF)", file=sys.stderr, flush=True)
-            # a domain error is a flight event: the core falls back (fallback.py) and never raises
-            # on data; anything else it raises still becomes a hover setpoint, not a dead node
-            try:
-                accel, l1_own, l1_other = node.step(t, e1, e2, ref.position, ref.velocity,
-                                                    ref.jump if np.any(ref.jump) else None, share=share)
-                mode = node.setpoint_mode(share_missing=expect_share and share is None)
-            except Exception as e:  # noqa: BLE001 (a flight, not a traceback)
-                bad_inputs += 1
-                if bad_inputs <= 3 or bad_inputs % 1000 == 0:
-                    print(f"{tag} t = {t:.2f} s: formation step failed ({type(e).__name__}: {e}): hover setpoint; "
-                          f"{bad_inputs} such steps", file=sys.stderr, flush=True)
-                accel, l1_own, l1_other, mode = np.zeros(3), np.zeros(3), None, MODE_HOVER
-            for tr in node.transitions:  # each fallback and recovery: one log line (the autopilot tells the GCS)
-                print(f"{tag} t = {t:.2f} s: {tr.text()}", file=sys.stderr, flush=True)
-            node.transitions.clear()
-            last_out.clear()
-            if a.agent == 1 and l1_other is not None and node.level < LEVEL_BASELINE:
-                cut = drop_us is not None and drop_us[0] <= stamp < drop_us[1]
-                if cut and not share_cut:
-                    print(f"{tag} L1 share withheld from t = {t:.2f} s (--drop-share-window)", file=sys.stderr,
-                          flush=True)
-                elif share_cut and not cut:
-                    print(f"{tag} L1 share sent again from t = {t:.2f} s", file=sys.stderr, flush=True)
-                share_cut = cut
-                if not cut:
-                    last_out.append(("l1_share", 2, L1Share(stamp, l1_other, seq).encode()))
-            m = node.core.gains.m
-            last_out.append(("setpoint", a.agent, Setpoint(a.agent, stamp, accel, 0.0, l1_own / m,
-                                                           np.array([node.zeta, node.zeta_dot]), mode, seq).encode()))
-            for topic, agent, payload in last_out:  # the share first, then the setpoint (wait_share relies on it)
-                link.publish(topic, agent, payload)
-            if trace:  # waiting, estimates and reference in, share in (node 2), published
-                trace.add(stamp // STEP_USEC, w0, w1, w2, time.perf_counter())
-            if record is not None:  # what this step used and sent (node 1 also the estimates and reference)
-                if a.agent == 1:
-                    record += (e1.encode(), e2.encode(), ref.encode())
-                record.append(last_out[-1][2])
-            seq += 1
-            stamp += PERIOD_USEC
+            comp.step()
     except Stopped as e:
         print(f"{tag} {e.args[0]}: stopping", file=sys.stderr, flush=True)
     finally:
@@ -313,8 +237,9 @@ def main(argv=None) -> int:
         link.close()
         if record is not None:
             record.close()
-        print(f"{tag} stopped at t = {stamp / 1e6:.2f} s" + (f"; {len(record)} messages in {a.log}" if record is not None
-                                                              else ""), file=sys.stderr, flush=True)
+        print(f"{tag} stopped at t = {comp.stamp / 1e6:.2f} s" + (f"; {len(record)} messages in {a.log}"
+                                                                   if record is not None else ""),
+              file=sys.stderr, flush=True)
     return EXIT_OK
 
 

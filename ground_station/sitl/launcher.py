@@ -50,8 +50,8 @@ from ground_station.scenario import Scenario
 from ground_station.sitl import trust
 from ground_station.sitl.recording import Recorder, mission_events, series_from_logs, write_setpoints
 from ground_station.sitl.reporting import cut_at, fault_event, mission_end_s, sitl_fallbacks, sitl_indicators
-from ground_station.sitl.supervision import (Processes, SitlError, SitlInterrupted, busy_ports, describe_exit,
-                                             extra_args, outcome, start_children)
+from ground_station.sitl.supervision import (FORMATIONS, Processes, SitlError, SitlInterrupted, busy_ports,
+                                             describe_exit, extra_args, outcome, start_children)
 from ground_station.sitl.warm_up import numba_cache_is_cold, warm_up_cores
 from simulator.plant.world_config import WorldConfig, parse_world_config
 
@@ -110,7 +110,7 @@ def sitl_world(s: Scenario, seed: int, ports: Ports, duration_s: float | None, s
 def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | None = None, *, port_offset: int = 0,
              serve: bool = False, speed: float = 0.0, progress: bool = True, duration_s: float | None = None,
              profile: bool = False, params: dict | None = None, signing: bool = True,
-             signing_passphrase: str | None = None) -> SitlResult:
+             signing_passphrase: str | None = None, formation: str = "separate") -> SitlResult:
     """Fly scenario ``s`` as separate processes; returns its indicators, series and events.
 
     Raises SitlError (a child died: named, with its exit and last log line; a port is taken; an
@@ -122,8 +122,12 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     that differs from its default is given to the autopilots and formation nodes as
     ``--param NAME=VALUE`` at start. ``duration_s``: simulated time (default: the scenario's;
     in serve mode until a signal). ``signing``, ``signing_passphrase``: MAVLink 2 signing of the
-    ground-station links (``trust.py``: on by default, the key in ``out``).
+    ground-station links (``trust.py``: on by default, the key in ``out``). ``formation``:
+    "separate" (each formation node its own process) or "composed" (each inside its vehicle's
+    autopilot process, ``supervision.start_children``; the vehicles' traffic still on Zenoh).
     """
+    if formation not in FORMATIONS:
+        raise SitlError(f"formation {formation!r}: allowed {', '.join(FORMATIONS)}")
     param_args = param_arguments(s, params)  # checked before anything starts
     out = Path(out)
     (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -144,12 +148,12 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
             print(f"[sitl] compiled in {took:.0f} s", file=sys.stderr, flush=True)
     wall0 = time.perf_counter()
     procs = Processes(out, profile)
-    run_trust = trust.create(out, signing, signing_passphrase)
+    run_trust = trust.create(out, signing, signing_passphrase, composed=formation == "composed")
     procs.env.update(run_trust.env())
     if progress:
         print(f"[sitl] {run_trust.describe()}; HIL token and Zenoh credentials fresh for this run",
               file=sys.stderr, flush=True)
-    flight = _fly(s, controller, out, ports, param_args, extra, serve, progress, procs, wall0, run_trust)
+    flight = _fly(s, controller, out, ports, param_args, extra, serve, progress, procs, wall0, run_trust, formation)
     rec = flight.rec
     if flight.interrupted and (not serve or rec is None):
         raise SitlInterrupted(f"interrupted by SIGINT or SIGTERM: all {len(procs.procs)} processes stopped "
@@ -197,8 +201,9 @@ def _simulator_summary(out: Path, serve: bool, finished_at: float | None, durati
 
 
 def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list[str], extra: dict, serve: bool,
-         progress: bool, procs: Processes, wall0: float, run_trust: trust.RunTrust) -> _Flight:
-    """Start the five processes, wait until they are up, fly (or serve) the run, and stop and reap
+         progress: bool, procs: Processes, wall0: float, run_trust: trust.RunTrust,
+         formation: str = "separate") -> _Flight:
+    """Start the processes (five, three composed), wait until they are up, fly (or serve) the run, and stop and reap
     every child whatever happens; SIGINT / SIGTERM end the flight (``interrupted``)."""
     flight = _Flight(events=[])
     namespace = f"run{uuid.uuid4().hex[:8]}"
@@ -213,7 +218,7 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
     old_int_user = signal.signal(signal.SIGINT, on_term) if main_thread else None  # Ctrl-C, explicitly
     try:
         start_children(procs, out, s, controller, ports, namespace, home, param_args, serve, formation_logs, extra,
-                       run_trust.autopilot_args())
+                       run_trust.autopilot_args(), formation)
         flight.rec = rec = Recorder(namespace, ports.zenoh, formation_logs, run_trust.zenoh_credentials())
         if main_thread:  # a native library must not have taken Ctrl-C away from us
             signal.signal(signal.SIGINT, on_term)
@@ -225,7 +230,8 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
             _wait_up(gcs, procs, rec)
             flight.startup_s = time.perf_counter() - wall0
             if progress:
-                print(f"[sitl] 5 processes up in {flight.startup_s:.1f} s; namespace {namespace}", file=sys.stderr)
+                print(f"[sitl] {len(procs.procs)} processes up in {flight.startup_s:.1f} s ({formation} formation "
+                      f"nodes); namespace {namespace}", file=sys.stderr)
             if serve:
                 gcs.close()  # the port is the outside ground station's now (QGC, MAVProxy, a script)
                 print(f"[sitl] serving: ground stations on udp {HOST}:{ports.gcs}; Ctrl-C stops", file=sys.stderr,
@@ -380,9 +386,11 @@ def _watch_children(procs: Processes, rec: Recorder, flight: _Flight, watch: _Li
                 _lose(flight, n, t, why, progress)
         else:
             raise SitlError(f"process {n} {why}; the lockstep waits for it (pid {procs.procs[n].pid})")
+    _watch_composed(procs, rec, flight, t, progress)
     if ref is not None and now - watch.last_change > STALL_S:
         watch.last_change = now  # ask again only after another STALL_S
-        names = [n for n in ("autopilot1", "autopilot2", "formation1", "formation2") if procs.code(n) is None]
+        names = [n for n in ("autopilot1", "autopilot2", "formation1", "formation2")
+                 if n not in flight.lost and (n in procs.procs and procs.code(n) is None or _host(procs, n))]
         gone = wait_alive(rec.link, names, 1.0)
         if progress:
             print(f"[sitl] no new Reference for {STALL_S:g} s at t = {t:.2f} s; not answering on Zenoh: "
@@ -391,6 +399,28 @@ def _watch_children(procs: Processes, rec: Recorder, flight: _Flight, watch: _Li
         if fatal:
             raise SitlError(f"process {fatal[0]} stopped answering (no Zenoh liveliness, the lockstep stalled "
                             f"{STALL_S:g} s at t = {t:.2f} s)")
+
+
+def _host(procs: Processes, name: str) -> str | None:
+    """The autopilot process a composed formation node ``name`` runs in (None: not composed)."""
+    host = f"autopilot{name[-1]}"
+    if name in FORMATION_NODES and name not in procs.procs and procs.code(host) is None and host in procs.procs:
+        return host
+    return None
+
+
+def _watch_composed(procs: Processes, rec: Recorder, flight: _Flight, t: float, progress: bool) -> None:
+    """Composed formation nodes (``--formation composed``): one whose liveliness token is gone
+    while its autopilot's is there ended inside that process (``formation_node.ComposedFormation``:
+    an error outside the core's fallbacks): a flight event as a separate node's end."""
+    hosted = {n: h for n in FORMATION_NODES if n not in flight.lost and (h := _host(procs, n))}
+    if not hosted or procs.code("simulator") is not None:
+        return
+    gone = wait_alive(rec.link, [*hosted, *hosted.values()], 0.2)
+    for n, h in hosted.items():
+        if n in gone and h not in gone:
+            _lose(flight, n, t, f"ended inside {h} (its Zenoh liveliness token is gone): {procs.last_line(h)}",
+                  progress)
 
 
 def _lose(flight: _Flight, name: str, t: float, why: str, progress: bool) -> None:

@@ -10,12 +10,14 @@ blamed on the first process that ended) and stops and reaps every one on every p
 Test / fault-injection hook: the environment variable ``SLUNG_SITL_EXTRA_ARGS`` holds a JSON
 object {process name: [arguments]} appended to that child's command line, e.g.
 ``{"formation1": ["--drop-share-window", "2", "3"]}`` (processes: simulator, autopilot1,
-autopilot2, formation1, formation2). Unknown names are an error.
+autopilot2, formation1, formation2; with ``--formation composed`` a formation node's arguments
+go to the node inside its autopilot). Unknown names are an error.
 """
 from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -232,19 +234,31 @@ def busy_ports(ports: Ports, serve: bool = False) -> list[str]:
     return busy
 
 
+FORMATIONS = ("separate", "composed")  # slung sitl --formation: the formation nodes' processes
+
+
 def start_children(procs: "Processes", out: Path, s, controller: str, ports: Ports, namespace: str, home,
                    param_args: list[str], serve: bool, formation_logs: list[Path], extra: dict,
-                   autopilot_args: list[str] = ()) -> None:
+                   autopilot_args: list[str] = (), formation: str = "separate") -> None:
     """Start the five processes of scenario ``s``: the simulator on ``out/world.json``, autopilots
     1 and 2 (HIL, MAVLink and Zenoh ports of ``ports``, the mission's ``home``, the formation's
     separation and start reference) and formation nodes 1 and 2 (``controller``, their logs
     ``formation_logs``); ``param_args`` (``--param NAME=VALUE`` ...) go to the autopilots and the
     nodes, ``autopilot_args`` (the signing key) to the autopilots, ``extra`` ({name: [arguments]}, ``extra_args``) to the child it names. Serve mode keeps the start gate too: the autopilots report ready at once, once the
-    formation mesh is up, so even a served run starts in lockstep from its first step."""
+    formation mesh is up, so even a served run starts in lockstep from its first step.
+    ``formation`` "composed": each formation node runs inside its vehicle's autopilot process
+    (``autopilot_node --formation-node ARGS``, ARGS the node's own command line with the
+    ``extra`` arguments named for it): three processes instead of five."""
+    if formation not in FORMATIONS:
+        raise SitlError(f"--formation {formation!r}: allowed {', '.join(FORMATIONS)}")
     procs.start("simulator", ["simulator.process.hil_server", "--config", str(out / "world.json"),
                               "--out", str(out / "sim")] + extra.get("simulator", []))
     common = ["--namespace", namespace, "--zenoh-base-port", str(ports.zenoh)]
+    nodes = {a: ["--agent", str(a), "--controller", controller, "--separation", *map(str, s.separation_ned_m),
+                 "--log", str(formation_logs[a - 1])] + param_args + common + extra.get(f"formation{a}", [])
+             for a in (1, 2)}
     for i in range(N_VEHICLES):
+        composed = ["--formation-node", shlex.join(nodes[i + 1])] if formation == "composed" else []
         procs.start(f"autopilot{i + 1}", ["autopilot.processes.autopilot_node", "--instance", str(i),
                                           "--hil-port", str(ports.sim(i)), "--local-port", str(ports.local(i)),
                                           "--api-port", str(ports.api(i)), "--api-local-port", str(ports.api_local(i)),
@@ -253,13 +267,11 @@ def start_children(procs: "Processes", out: Path, s, controller: str, ports: Por
                                           "--separation", *map(str, s.separation_ned_m),
                                           "--start-reference", *map(str, s.start_reference_ned_m),
                                           "--ulog", str(out / "logs" / f"autopilot{i + 1}.ulg")]  # flight_log.py
-                    + param_args + common + list(autopilot_args) + (["--serve"] if serve else [])
+                    + param_args + common + list(autopilot_args) + (["--serve"] if serve else []) + composed
                     + extra.get(f"autopilot{i + 1}", []))
-    for a in (1, 2):
-        procs.start(f"formation{a}", ["autopilot.processes.formation_node", "--agent", str(a),
-                                      "--controller", controller, "--separation", *map(str, s.separation_ned_m),
-                                      "--log", str(formation_logs[a - 1])] + param_args + common
-                    + extra.get(f"formation{a}", []))
+    if formation == "separate":
+        for a in (1, 2):
+            procs.start(f"formation{a}", ["autopilot.processes.formation_node"] + nodes[a])
 
 
 END_GRACE_S = 10.0  # s an autopilot's "link lost" may precede the simulator's normal exit (it closes the

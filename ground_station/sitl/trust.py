@@ -52,8 +52,9 @@ class RunTrust:
                 f"{self.key_file.with_name(PASSPHRASE_FILE)}: MAVProxy 'signing setup <passphrase>')")
 
 
-def create(out: Path, signing: bool = True, passphrase: str | None = None) -> RunTrust:
-    """Fresh secrets for the run in ``out`` (see the module docstring)."""
+def create(out: Path, signing: bool = True, passphrase: str | None = None, composed: bool = False) -> RunTrust:
+    """Fresh secrets for the run in ``out`` (see the module docstring); ``composed``: the
+    formation nodes run in their autopilots' processes (their Zenoh keys are the autopilots')."""
     out = Path(out)
     key_file = None
     key = None
@@ -63,4 +64,4 @@ def create(out: Path, signing: bool = True, passphrase: str | None = None) -> Ru
         key_file = out / KEY_FILE
         write_key_file(key_file, key, overwrite=True)
         zenoh_auth.write_private(out / PASSPHRASE_FILE, phrase + "\n")
-    return RunTrust(hil.new_token(), zenoh_auth.write_credentials(out / "zenoh"), key, key_file)
+    return RunTrust(hil.new_token(), zenoh_auth.write_credentials(out / "zenoh", composed), key, key_file)
