@@ -32,12 +32,12 @@ def main() -> None:
     s = dataclasses.replace(load_scenario(args.scenario), duration_s=args.seconds)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        startup = run_sitl(s, "l1", 1, Path(tmp), port_offset=args.port_offset, progress=False,
-                           formation=args.formation).startup_s
+        res = run_sitl(s, "l1", 1, Path(tmp), port_offset=args.port_offset, progress=False, formation=args.formation)
+        startup = res.startup_s
         total = time.perf_counter() - t0
         summary = json.loads((Path(tmp) / "sim" / "simulator_summary.json").read_text())
         cpu = json.loads((Path(tmp) / "processes.json").read_text())
-        e_p_av = json.loads((Path(tmp) / "indicators.json").read_text())["e_p_av"]
+        e_p_av = res.indicators["e_p_av"]
         phases = {n: [line for line in (Path(tmp) / "logs" / f"{n}.log").read_text().splitlines()
                       if "wall us per step" in line] for n in ("autopilot1", "autopilot2")}
     lockstep = summary["wall_s"]

@@ -284,9 +284,9 @@ class FormationComponent:
         inp = self._inputs(max_wait_s)
         o, node, stamp = self.o, self.node, self.stamp
         if inp is None:
-            self.log(f"no estimates/reference for t = {stamp / 1e6:.2f} s within "
-                     f"{o.data_timeout_s if max_wait_s is None else min(o.data_timeout_s, max_wait_s):g} s; "
-                     "waiting (the autopilots hover on their own)")
+            if max_wait_s is None:  # (composed: the autopilot, whose wait this was a slice of, says it)
+                self.log(f"no estimates/reference for t = {stamp / 1e6:.2f} s within {o.data_timeout_s:g} s; "
+                         "waiting (the autopilots hover on their own)")
             newest = max(self.est[0].latest_stamp, self.est[1].latest_stamp, self.ref_box.latest_stamp)
             if newest > stamp:  # resynchronise on the newest stamp seen
                 self.stamp = newest
@@ -349,7 +349,8 @@ class FormationComponent:
             left = deadline - time.monotonic()
             if left <= 0.0:
                 return False
-            self.step(max_wait_s=left)
+            if not self.step(max_wait_s=left):
+                self.resend()  # the last outputs again: a lost sample must not stall the other vehicle
         return True
 
     def finish(self, last_stamp: int, timeout_s: float) -> None:

@@ -235,6 +235,13 @@ def busy_ports(ports: Ports, serve: bool = False) -> list[str]:
 
 
 FORMATIONS = ("separate", "composed")  # slung sitl --formation: the formation nodes' processes
+# s (wall), composed: how long a vehicle's setpoint (its autopilot) and Agent 2's L1 share (node 2)
+# are waited for. Composed, both wait only for the other vehicle's process, which the lockstep
+# waits for anyway (node 1 computes the share and its setpoint before autopilot 1 can reply), so
+# a long wait costs no flight time and keeps the numbers off the wall clock on a loaded machine
+# (separate: 1 s and 0.2 s, which a process descheduled that long turns into a fallback). A
+# composed node that ended (formation_node.ComposedFormation) is not waited for at all.
+COMPOSED_WAIT_S = 10.0
 
 
 def start_children(procs: "Processes", out: Path, s, controller: str, ports: Ports, namespace: str, home,
@@ -254,11 +261,13 @@ def start_children(procs: "Processes", out: Path, s, controller: str, ports: Por
     procs.start("simulator", ["simulator.process.hil_server", "--config", str(out / "world.json"),
                               "--out", str(out / "sim")] + extra.get("simulator", []))
     common = ["--namespace", namespace, "--zenoh-base-port", str(ports.zenoh)]
+    waits = ["--share-timeout", str(COMPOSED_WAIT_S)] if formation == "composed" else []
     nodes = {a: ["--agent", str(a), "--controller", controller, "--separation", *map(str, s.separation_ned_m),
-                 "--log", str(formation_logs[a - 1])] + param_args + common + extra.get(f"formation{a}", [])
+                 "--log", str(formation_logs[a - 1])] + waits + param_args + common + extra.get(f"formation{a}", [])
              for a in (1, 2)}
     for i in range(N_VEHICLES):
-        composed = ["--formation-node", shlex.join(nodes[i + 1])] if formation == "composed" else []
+        composed = ["--formation-node", shlex.join(nodes[i + 1]), "--setpoint-timeout", str(COMPOSED_WAIT_S)] \
+            if formation == "composed" else []
         procs.start(f"autopilot{i + 1}", ["autopilot.processes.autopilot_node", "--instance", str(i),
                                           "--hil-port", str(ports.sim(i)), "--local-port", str(ports.local(i)),
                                           "--api-port", str(ports.api(i)), "--api-local-port", str(ports.api_local(i)),
