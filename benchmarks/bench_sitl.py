@@ -38,8 +38,15 @@ def main() -> None:
         summary = json.loads((Path(tmp) / "sim" / "simulator_summary.json").read_text())
         cpu = json.loads((Path(tmp) / "processes.json").read_text())
         e_p_av = res.indicators["e_p_av"]
-        phases = {n: [line for line in (Path(tmp) / "logs" / f"{n}.log").read_text().splitlines()
-                      if "wall us per step" in line] for n in ("autopilot1", "autopilot2")}
+        logs = {n: (Path(tmp) / "logs" / f"{n}.log").read_text().splitlines() for n in ("autopilot1", "autopilot2")}
+        phases = {n: [line for line in lines if "wall us per step" in line] for n, lines in logs.items()}
+        # waits that took the wall clock's decision (a fallback that a loaded machine, not the flight, caused)
+        waits = sum(1 for lines in logs.values() for line in lines
+                    if "no formation setpoint" in line or "silent for" in line or "not there after" in line)
+        if args.formation == "separate":
+            waits += sum(1 for n in ("formation1", "formation2") for line in
+                         (Path(tmp) / "logs" / f"{n}.log").read_text().splitlines()
+                         if "silent for" in line or "published again" in line)
     lockstep = summary["wall_s"]
     print(f"formation nodes: {args.formation}; start-up ({len(cpu)} processes, heartbeats): {startup:.2f} s")
     print(f"lockstep: {args.seconds:.0f} s simulated in {lockstep:.2f} s wall; simulator CPU "
@@ -52,7 +59,8 @@ def main() -> None:
     print("CPU per process over the whole run (user + system, s):")
     for name, c in cpu.items():
         print(f"  {name:12s} {c['user_s'] + c['system_s']:7.2f}")
-    print(f"e_p_av {e_p_av!r} m (slung run's for the same cut: the bits do not depend on the mode)")
+    print(f"e_p_av {e_p_av!r} m (slung run's for the same cut: the bits do not depend on the mode); "
+          f"fallback transitions {res.indicators['fallback_events']}; log lines of waits past a timeout slice {waits}")
     print(f"{args.seconds / lockstep:.1f}x real time")
 
 

@@ -115,8 +115,6 @@ def options(ap: argparse.ArgumentParser, a) -> ComponentOptions:
                             a.spin_us * 1e-6, drop_us, forge)
 
 
-import os as _os  # MEASURE-ONLY (temporary)
-_SCHEDULE = _os.environ.get("SLUNG_COMPOSED_SCHEDULE", "eager")
 FINISH_S = 0.5  # s (wall) a composed node waits at the end for the inputs of its last stamp
 
 
@@ -158,8 +156,6 @@ class ComposedFormation:
             box.put(payload)
 
     def poll(self) -> None:
-        if _SCHEDULE == "lazy":  # MEASURE-ONLY (temporary)
-            return
         if not self.failed:
             try:
                 self.component.poll()
