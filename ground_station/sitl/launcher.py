@@ -1,7 +1,8 @@
 """``slung sitl``: the multi-process SITL with one command.
 
 Starts the lockstep simulator, two autopilots and two formation nodes as separate OS
-processes, then acts as the ground station over MAVLink (UDP 14550): waits for both
+processes (``--formation composed``: each formation node inside its vehicle's autopilot
+process, three processes; ``supervision.start_children``), then acts as the ground station over MAVLink (UDP 14550): waits for both
 vehicles, enables failure injection (SYS_FAILURE_EN), uploads the scenario's mission to both,
 schedules the scenario's faults (MAV_CMD_INJECT_FAILURE with the activation time in param5),
 arms both and starts the mission. It follows the mission's Reference on Zenoh while the

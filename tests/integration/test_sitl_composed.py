@@ -35,8 +35,8 @@ def _rel(sitl: dict, ref: dict) -> dict:
 def test_composed_tc1_equals_slung_run(sitl, tmp_path):
     """The whole of tc1 (50 s: gust, turbulence, the rotor fault injected over MAVLink at 28 s)
     with the formation nodes composed: exit 0, three processes (no formation process), every
-    float indicator within 1e-9 relative of ``slung run`` (measured: 0), the time series' states
-    equal to 1e-9 (measured: 0, bit-identical), both nodes' message logs complete (5001
+    float indicator within 1e-9 relative of ``slung run`` (measured: 1.6e-16 at most, one
+    rounding of an indicator; e_p_av equal to the last bit), the time series' states equal to 1e-9, both nodes' message logs complete (5001
     setpoints each), the Zenoh credentials on."""
     scen = short_scenario(tmp_path, "tc1", 50.0, "tc1composed")
     r = sitl(scen, "composed", extra_cli=COMPOSED)
