@@ -284,9 +284,14 @@ class FormationComponent:
         inp = self._inputs(max_wait_s)
         o, node, stamp = self.o, self.node, self.stamp
         if inp is None:
-            if max_wait_s is None:  # (composed: the autopilot, whose wait this was a slice of, says it)
-                self.log(f"no estimates/reference for t = {stamp / 1e6:.2f} s within {o.data_timeout_s:g} s; "
-                         "waiting (the autopilots hover on their own)")
+            if max_wait_s is not None:
+                # composed: a slice of the autopilot's wait, which says what is missing. No
+                # resynchronising here: the other vehicle's resend brings this stamp's message
+                # together with the next stamp's, and jumping to the newest would skip the
+                # stamp the autopilot waits for (measured: a run off slung run's numbers)
+                return False
+            self.log(f"no estimates/reference for t = {stamp / 1e6:.2f} s within {o.data_timeout_s:g} s; "
+                     "waiting (the autopilots hover on their own)")
             newest = max(self.est[0].latest_stamp, self.est[1].latest_stamp, self.ref_box.latest_stamp)
             if newest > stamp:  # resynchronise on the newest stamp seen
                 self.stamp = newest
