@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -140,6 +141,11 @@ def sitl_refusals(a) -> list[str]:
         out.append(f"--live-port {a.live_port}: a port 1..65535, with --live")
     if a.realtime and a.speed is not None:
         out.append(f"--realtime and --speed {a.speed:g}: give one (--realtime is --speed 1)")
+    if a.max_output_mb is not None and not a.serve:
+        out.append(f"--max-output-mb {a.max_output_mb:g}: a limit of served sessions (--serve); a run of the "
+                   "scenario's duration keeps every output whole")
+    if a.max_output_mb is not None and not (a.max_output_mb >= 0 and math.isfinite(a.max_output_mb)):
+        out.append(f"--max-output-mb {a.max_output_mb:g}: a size in MB >= 0 (0: no limit)")
     if a.signing == "off" and a.signing_passphrase:
         out.append("--signing off with --signing-passphrase: a passphrase signs; give one of them")
     if ports.offset_problem(a.port_offset):
@@ -171,6 +177,16 @@ def cmd_world(a) -> int:
     return 0
 
 
+def _output_limit(a) -> int | None:
+    """The served session's output limit [bytes] (``contract/output_budget.py``): --max-output-mb,
+    DEFAULT_LIMIT_MB when serving, 0 none; a run that is not served has none."""
+    from contract.output_budget import DEFAULT_LIMIT_MB
+    if not a.serve:
+        return None
+    mb = DEFAULT_LIMIT_MB if a.max_output_mb is None else a.max_output_mb
+    return int(mb * 1e6) or None
+
+
 def cmd_sitl(a) -> int:
     from ground_station.reports.figures import scenario_marks, write_figures
     from ground_station.reports.mcap import write_mcap
@@ -192,7 +208,7 @@ def cmd_sitl(a) -> int:
     print(f"slung sitl: scenario {s.name}, controller {a.controller}, seed {a.seed} -> {out}", file=sys.stderr)
     res = run_sitl(s, a.controller, a.seed, out, port_offset=a.port_offset, serve=a.serve, speed=speed,
                    profile=a.profile, params=_params(a), signing=a.signing == "on",
-                   signing_passphrase=a.signing_passphrase)
+                   signing_passphrase=a.signing_passphrase, output_limit_bytes=_output_limit(a))
     _write_run(res, out)
     if a.mcap:  # Foxglove (reports/mcap.py): ~0.6 ms per row, so only when asked
         write_mcap(out / "run.mcap", res.series.arrays(), s.slots_ned_m)
@@ -288,6 +304,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="port of the live view (default 8765, Foxglove's)")
     p.add_argument("--mcap", action="store_true",
                    help="also write OUT/run.mcap (the same scene and the time series, for Foxglove)")
+    p.add_argument("--max-output-mb", type=float, default=None, metavar="MB",
+                   help="with --serve: size limit of the session's outputs in MB (default 300; 0: none); each "
+                        "log rotates in segments within its part, the oldest deleted first (as PX4's logger "
+                        "with SDLOG_DIRS_MAX), every deletion in events.txt and indicators.json")
     p.set_defaults(func=cmd_sitl)
     p = sub.add_parser("world", help="the simulator's world file of a scenario (for a simulator started by "
                                      "hand or in a container)")

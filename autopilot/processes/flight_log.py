@@ -41,6 +41,7 @@ import numpy as np
 
 from autopilot.control.rate_control import D_QSP, D_RATESP, D_THRUST
 from contract.frames import quat_to_euler
+from contract.output_budget import Rotation, limit_from_env, part_bytes
 from contract.ulog import ULogWriter
 
 FLUSH_S = 0.5  # s of wall time between two flushes of the file
@@ -95,17 +96,26 @@ class FlightLog:
     ``statustext``/``param`` as they happen, ``close()`` at the end."""
 
     def __init__(self, path: str | Path, sysid: int, params: dict, home_deg: tuple, max_thrust_n: float,
-                 clock=time.monotonic):
+                 clock=time.monotonic, limit: int | None = None):
+        """``limit``: a served session's output limit [bytes] (``contract/output_budget.py``):
+        the log rotates within its part (``autopilot<i>.<n>.ulg``, each a whole ULog)."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "wb")
-        self._w = w = ULogWriter(self._f, 0)
         self.sysid = sysid
         self.home = tuple(float(c) for c in home_deg)  # lat [deg], lon [deg], alt [m AMSL]
         self.max_thrust = float(max_thrust_n)
         self._clock = clock
         self._flushed = clock()
         self.records = 0
+        self._params = params
+        self.rotation = Rotation([self.path], part_bytes(limit, "autopilot.ulg"))
+        self._begin()
+
+    def _begin(self) -> None:
+        """Open the file and write the ULog header (formats, info, parameters, subscriptions)."""
+        self._f = open(self.path, "wb")
+        self._w = w = ULogWriter(self._f, 0)
+        sysid, params = self.sysid, self._params
         for name, fields in TOPICS.items():
             w.add_format(name, fields)
         w.info("sys_name", "slung")
@@ -165,6 +175,12 @@ class FlightLog:
         if now - self._flushed >= FLUSH_S:
             self._f.flush()
             self._flushed = now
+        if self.rotation.active:  # a served session's size limit (output_budget.py)
+            self.rotation.note(t * 1e-6)
+            if self.rotation.due(self._f.tell()):
+                self._f.close()
+                self.rotation.rotate()
+                self._begin()
 
     def statustext(self, t_us: int, severity: int, text: str) -> None:
         """A STATUSTEXT as a logged string (MAVLink severity 0..7 = ULog level)."""
@@ -190,6 +206,7 @@ class FlightLog:
         if not self._f.closed:
             self._f.flush()
             self._f.close()
+            self.rotation.close()
 
 
 def tap_statustext(gcs, log: FlightLog, clock_us) -> None:
@@ -219,7 +236,8 @@ def open_flight_log(node, path) -> FlightLog | None:
         return None
     from autopilot.control.control_params import max_collective_thrust
     from contract.timing import STEP_USEC
-    log = FlightLog(path, node.agent, node.params.values, home_degrees(node.origin), max_collective_thrust())
+    log = FlightLog(path, node.agent, node.params.values, home_degrees(node.origin), max_collective_thrust(),
+                    limit=limit_from_env())
     tap_statustext(node.gcs, log, lambda: node.steps * STEP_USEC)
     node.params.on_change(log.param)
     return log

@@ -47,6 +47,7 @@ from autopilot.nominal import PARAMS as NOMINAL
 from autopilot.protocols.param_server import ParamServer
 from autopilot.params import parse_assignments
 from autopilot.processes.record_stream import RecordStream
+from contract.output_budget import limit_from_env
 from autopilot.formation.fallback import LEVEL_BASELINE
 from autopilot.protocols.messages import E_POS, MODE_HOVER, Estimate, L1Share, Reference, Setpoint
 from contract.exit_codes import EXIT_OK, exit_now
@@ -207,7 +208,9 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     print(f"{tag} up: controller {a.controller}, namespace {a.namespace}", file=sys.stderr, flush=True)
-    record = RecordStream(a.log) if a.log else None  # written as the run goes (record_stream.py)
+    record = (RecordStream(a.log, limit=limit_from_env(),  # written as the run goes, rotated under a served
+                           log=lambda line: print(f"{tag} {line}", file=sys.stderr, flush=True))  # session's limit
+              if a.log else None)
     trace = StepTrace.from_env(f"formation{a.agent}", DECIMATION)  # benchmarks/trace_sitl.py (off by default)
     stamp = 0
     share_missing = False

@@ -49,7 +49,9 @@ from ground_station.reports.timeseries import TimeSeries
 from ground_station.scenario import Scenario
 from ground_station.sitl import trust
 from ground_station.sitl.recording import Recorder, mission_events, series_from_logs, write_setpoints
-from ground_station.sitl.reporting import cut_at, fault_event, mission_end_s, sitl_fallbacks, sitl_indicators
+from ground_station.sitl.reporting import (cut_at, fault_event, mission_end_s, rotation_report, sitl_fallbacks,
+                                          sitl_indicators)
+from contract.output_budget import LIMIT_ENV
 from ground_station.sitl.supervision import (Processes, SitlError, SitlInterrupted, busy_ports, describe_exit,
                                              extra_args, outcome, start_children)
 from ground_station.sitl.warm_up import numba_cache_is_cold, warm_up_cores
@@ -110,7 +112,7 @@ def sitl_world(s: Scenario, seed: int, ports: Ports, duration_s: float | None, s
 def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | None = None, *, port_offset: int = 0,
              serve: bool = False, speed: float = 0.0, progress: bool = True, duration_s: float | None = None,
              profile: bool = False, params: dict | None = None, signing: bool = True,
-             signing_passphrase: str | None = None) -> SitlResult:
+             signing_passphrase: str | None = None, output_limit_bytes: int | None = None) -> SitlResult:
     """Fly scenario ``s`` as separate processes; returns its indicators, series and events.
 
     Raises SitlError (a child died: named, with its exit and last log line; a port is taken; an
@@ -123,6 +125,8 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     ``--param NAME=VALUE`` at start. ``duration_s``: simulated time (default: the scenario's;
     in serve mode until a signal). ``signing``, ``signing_passphrase``: MAVLink 2 signing of the
     ground-station links (``trust.py``: on by default, the key in ``out``).
+    ``output_limit_bytes``: a served session's size limit of its outputs (``contract/output_budget.py``:
+    rotated segments, the oldest deleted, every deletion reported; None: no limit).
     """
     param_args = param_arguments(s, params)  # checked before anything starts
     out = Path(out)
@@ -146,6 +150,8 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     procs = Processes(out, profile)
     run_trust = trust.create(out, signing, signing_passphrase)
     procs.env.update(run_trust.env())
+    if output_limit_bytes is not None:
+        procs.env[LIMIT_ENV] = str(int(output_limit_bytes))  # every writer's part of it (output_budget.py)
     if progress:
         print(f"[sitl] {run_trust.describe()}; HIL token and Zenoh credentials fresh for this run",
               file=sys.stderr, flush=True)
@@ -164,13 +170,15 @@ def run_sitl(s: Scenario, controller: str = "l1", seed: int = 1, out: Path | Non
     ts = series_from_logs(out / "sim" / "truth.csv", rec)
     mission_end = None
     if s.stop == "mission_complete" and flight.finished_at is not None:
-        mission_end = mission_end_s(rec.data["reference"])  # t_m and the series end there, as in slung run
+        mission_end = mission_end_s(rec.data)  # t_m and the series end there, as in slung run
         cut_at(ts, mission_end)
     ind = sitl_indicators(s, controller, seed, ts, mission_end, serve, flight.startup_s, sim_summary)
-    fallback_ind, fallback_events = sitl_fallbacks(rec.data["setpoint"], controller == "l1", flight.lost,
+    fallback_ind, fallback_events = sitl_fallbacks(rec.data, controller == "l1", flight.lost,
                                                    mission_end)
     ind.update(fallback_ind)
-    events = sorted((flight.events or []) + fallback_events + flight.statustexts
+    rotation_ind, rotation_events = rotation_report(out, ts, output_limit_bytes)
+    ind.update(rotation_ind)
+    events = sorted((flight.events or []) + fallback_events + flight.statustexts + rotation_events
                     + mission_events(out / "logs" / "autopilot1.ulg"), key=lambda e: e[0])
     if progress and ind["degraded"]:
         print(f"[sitl] the run completed degraded: {ind['fallback_events']} fallback transitions"
@@ -214,7 +222,8 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
     try:
         start_children(procs, out, s, controller, ports, namespace, home, param_args, serve, formation_logs, extra,
                        run_trust.autopilot_args())
-        flight.rec = rec = Recorder(namespace, ports.zenoh, formation_logs, run_trust.zenoh_credentials())
+        flight.rec = rec = Recorder(namespace, ports.zenoh, formation_logs, run_trust.zenoh_credentials(),
+                                    keep=not serve)  # serving: only the latest (memory flat all day)
         if main_thread:  # a native library must not have taken Ctrl-C away from us
             signal.signal(signal.SIGINT, on_term)
         # serving: the launcher listens on a free port (the vehicles learn it from its heartbeats),

@@ -18,10 +18,12 @@ def fault_event(f) -> tuple[float, str]:
     return f.t_s, f"fault: vehicle {f.vehicle} motor {f.motor} loses {f.speed_loss:.0%} speed"
 
 
-def mission_end_s(references: dict) -> float:
-    """Stamp [s] of the first Reference flagged finished (``references``: {time_usec: Reference}):
-    the mission ended there, as in ``slung run`` (the launcher saw it some steps later)."""
-    return min(t for t, m in references.items() if m.finished) * 1e-6
+def mission_end_s(rec) -> float:
+    """Stamp [s] of the first Reference flagged finished (``rec``: the run's
+    ``recording.FormationRecord``): the mission ended there, as in ``slung run`` (the launcher
+    saw it some steps later)."""
+    ref = rec.reference
+    return float(ref.t[(ref.flags & 1) == 1].min()) * 1e-6
 
 
 def cut_at(ts: TimeSeries, t_end_s: float) -> None:
@@ -56,20 +58,14 @@ def sitl_indicators(s, controller: str, seed: int, ts: TimeSeries, mission_end: 
     return ind
 
 
-def sitl_fallbacks(setpoints: dict, l1: bool, lost: dict, t_end_s: float | None = None) -> tuple[dict, list]:
+def sitl_fallbacks(rec, l1: bool, lost: dict, t_end_s: float | None = None) -> tuple[dict, list]:
     """(indicators, events) of the fallback chain from the Setpoints the formation nodes logged
-    ({(agent, time_usec): Setpoint}: their modes, ``fallback.py``), as ``slung run`` reports
-    them (``reports.indicators.fallback_indicators``), and the formation nodes that were lost
-    (``lost``: name -> why; their vehicles held position and their logs may be missing: listed
-    under "incomplete"). t_end_s: the series' end (the mission's), later stamps are left out."""
-    stamps = sorted({t for _, t in setpoints if t_end_s is None or t * 1e-6 <= t_end_s + 1e-9})
-    modes = ([], [])
-    t_s = []
-    for t in stamps:
-        t_s.append(t * 1e-6)
-        for i in (1, 2):
-            m = setpoints.get((i, t))
-            modes[i - 1].append(m.mode if m is not None else (modes[i - 1][-1] if modes[i - 1] else 0))
+    (``rec``: the run's ``recording.FormationRecord``; their modes, ``fallback.py``), as
+    ``slung run`` reports them (``reports.indicators.fallback_indicators``), and the formation
+    nodes that were lost (``lost``: name -> why; their vehicles held position and their logs
+    may be missing: listed under "incomplete"). t_end_s: the series' end (the mission's),
+    later stamps are left out."""
+    t_s, modes = rec.setpoint_modes(t_end_s)
     ind = fallback_indicators(t_s, modes, l1)
     events = fallback_event_lines(t_s, modes, l1)
     if lost:
@@ -77,4 +73,40 @@ def sitl_fallbacks(setpoints: dict, l1: bool, lost: dict, t_end_s: float | None 
         ind["degraded"] = True
         ind["incomplete"] = sorted(f"logs/{n}.msgs (estimates and setpoints of {n}, in the time series as "
                                    "empty columns)" for n in lost)
+    return ind, events
+
+
+ROTATED_OUTPUTS = ("sim/truth.csv", "logs/autopilot1.ulg", "logs/autopilot2.ulg", "logs/formation1.msgs",
+                   "logs/formation2.msgs")  # the streamed outputs a served session's size limit rotates
+
+
+def rotation_report(out, ts: TimeSeries, limit_bytes: int | None) -> tuple[dict, list]:
+    """(indicators, events) of a served session's size limit (``contract/output_budget.py``):
+    "output_limit_bytes", "outputs_rotated" (per output: segments kept and deleted, records and
+    simulated span deleted, from its rotation sidecar) and "window_s" (the simulated time the
+    indicators cover: the series' rows with the mission's Reference, [first, last] s), and an
+    event line per output that lost its oldest segments. Without a limit: the limit None and
+    the window the whole series."""
+    from contract.output_budget import read_rotation
+    d = ts.arrays()
+    ok = np.isfinite(d["r_ref"][:, 0])
+    window = [float(d["t"][ok][0]), float(d["t"][ok][-1])] if ok.any() else None
+    ind = {"output_limit_bytes": limit_bytes, "window_s": window, "outputs_rotated": {}}
+    events = []
+    for name in ROTATED_OUTPUTS:
+        rot = read_rotation(out / name)
+        if rot is None:
+            continue
+        gone = rot["deleted"]
+        ind["outputs_rotated"][name] = {"segments_kept": len(rot["kept"]), "segments_deleted": gone["segments"],
+                                        "records_deleted": gone["records"], "bytes_deleted": gone["bytes"],
+                                        "deleted_t_s": [gone["first_t_s"], gone["last_t_s"]]}
+        if gone["segments"]:
+            events.append((float(gone["last_t_s"] or 0.0),
+                           f"output limit: {name}: {gone['segments']} oldest segments deleted ({gone['records']} "
+                           f"records, {gone['bytes'] / 1e6:.1f} MB, t = {gone['first_t_s']:.2f}-"
+                           f"{gone['last_t_s']:.2f} s); kept {len(rot['kept'])} segments"))
+    if window is not None and ind["outputs_rotated"]:
+        events.append((window[0], f"indicators computed over t = {window[0]:.2f}-{window[1]:.2f} s (the window every "
+                                  "output still covers under the size limit)"))
     return ind, events

@@ -82,6 +82,7 @@ from simulator.process.hil_codec import encode_hil_gps, encode_hil_sensor_pair
 from simulator.process.hil_gate import PortGate
 from simulator.process.hil_link import MAX_BAD_DATA_LINES, STALL_S, Link, Reply, RunEnd, controls_to_speeds, log
 from simulator.process.truth_log import TruthLog
+from contract.output_budget import limit_from_env
 from contract.foxglove_scene import LIVE_PORT_ENV
 from simulator.plant.world import World
 from simulator.plant.world_config import (WorldConfig, WorldConfigError, build_world, load_world_config,
@@ -136,7 +137,8 @@ class HilServer:
         self.world, trim = build_world(self.cfg)
         self.plant = self.world.plant
         self.live = live_view(self.live_port)  # --live-port: Foxglove view of the truth (live_view.py)
-        self.truth_log = TruthLog(self.plant.truth, self.out_dir, live=self.live)  # streamed from the first row
+        self.truth_log = TruthLog(self.plant.truth, self.out_dir, live=self.live,  # streamed from the first row
+                                  limit=limit_from_env())  # a served session's size limit (output_budget.py)
         # compile (or load from cache) the numba cores before the lockstep loop: a scratch copy
         scratch = World(self.plant.truth, trim.state, trim.rotor_cmd, seed=0)
         scratch.sense()
@@ -474,6 +476,7 @@ class HilServer:
             "wall_us_per_step_by_k_mod_5": [1e6 * v / n if n else None for v, n in zip(self.slot_s, self.slot_n)],
             "truth_rows": 0 if self.truth_log is None else self.truth_log.rows_written,
             "truth_last_t_s": None if self.truth_log is None else self.truth_log.last_t_s,
+            "truth_rows_deleted": 0 if self.truth_log is None else self.truth_log.rows_deleted,  # rotation
             "outputs_incomplete": incomplete,
             "seed": self.cfg.seed, "gate": self.gate, "events": self.events,
             "dropped": {f"vehicle {l.index + 1}": {"bad_data_events": l.bad_events, "bad_data_bytes": l.bad_bytes,

@@ -40,6 +40,7 @@ from simulator.plant.atmosphere import isa
 from simulator.plant.dynamics import AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_THRUST
 from contract.frames import quat_to_euler
 from simulator.process.truth_ulog import TruthULog
+from contract.output_budget import Rotation, limit_from_env, part_bytes
 from contract.timing import DECIMATION  # plant steps per row: 500 Hz / 100 Hz
 from contract.truth_columns import IDEAL_POWER_GROUP, PAYLOAD_GROUPS, ROT as TRUTH_ROT, agent_groups, column_layout
 
@@ -164,8 +165,10 @@ class TruthLog:
     docstring); without ``out_dir`` the rows are only counted (the numba warm-up)."""
 
     def __init__(self, truth, out_dir=None, flush_rows: int = FLUSH_ROWS, flush_s: float = FLUSH_S,
-                 clock=time.monotonic, live=None):
-        """``live``: an object whose ``row(row)`` sees every row as it is recorded (the live view)."""
+                 clock=time.monotonic, live=None, limit: int | None = None):
+        """``live``: an object whose ``row(row)`` sees every row as it is recorded (the live view);
+        ``limit``: the served session's output limit [bytes] (``contract/output_budget.py``; None:
+        every row kept in one file), of which truth.csv and truth.ulg rotate within their parts."""
         self.live = live
         self.radius = truth.rotor_radius
         self.home_alt = truth.home_alt_m
@@ -177,6 +180,7 @@ class TruthLog:
         self._flushed_at = clock()
         self._f = self._ulog = None
         self.path = None
+        self.rotation = None
         if out_dir is not None:
             out = Path(out_dir)
             out.mkdir(parents=True, exist_ok=True)
@@ -186,6 +190,11 @@ class TruthLog:
             self._f.write(HEADER)
             self._f.flush()
             self._ulog = TruthULog(out / "truth.ulg", SLICES)  # the same rows as ULog (truth_ulog.py)
+            part = part_bytes(limit, "truth.csv")
+            if part is not None:
+                part += part_bytes(limit, "truth.ulg")
+            self.rotation = Rotation([self.path, out / "truth.ulg"], part)
+            self._live_bytes = len(HEADER)
 
     @property
     def n(self) -> int:
@@ -224,8 +233,29 @@ class TruthLog:
             self.rows_written += n
             self.last_t_s = float(self._buf[n - 1, 0])
             self._row = 0
+            self.rotation.note(self.last_t_s, n)
+            self._live_bytes += len(text)
+            if self.rotation.due(self._live_bytes + self._ulog._f.tell()):
+                self._rotate()
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+    def _rotate(self) -> None:
+        """Close the live truth.csv and truth.ulg, rename them to the next segment (deleting
+        the oldest beyond the kept ones, ``output_budget.Rotation``) and start fresh files."""
+        self._f.close()
+        self._ulog.close()
+        self.rotation.rotate()
+        self._f = open(self.path, "w")
+        self._f.write(HEADER)
+        self._f.flush()
+        self._live_bytes = len(HEADER)
+        self._ulog = TruthULog(self.path.parent / "truth.ulg", SLICES)
+
+    @property
+    def rows_deleted(self) -> int:
+        """Rows recorded and since deleted by the rotation (0 without a limit)."""
+        return 0 if self.rotation is None else self.rotation.deleted["records"]
 
     def close(self) -> None:
         """Write what is buffered and close the file (OSError if the disk refused it)."""
@@ -238,6 +268,7 @@ class TruthLog:
                         self._f.close()
                 finally:  # the ULog is closed even when the CSV's last write failed
                     self._ulog.close()
+                    self.rotation.close()
 
 
 def write_columns(path: Path) -> None:
