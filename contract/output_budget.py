@@ -11,10 +11,11 @@ output is written in segments: the live segment keeps the output's name (``truth
 full one is closed and renamed with its number (``truth.1.csv``, ``truth.2.csv``, ... in the
 order written), and when more than KEEP_SEGMENTS closed segments exist the oldest is deleted.
 Each output's part of the limit is SHARES[kind] (each output's bytes per simulated second,
-measured, over their sum: every output keeps about the same window of the latest simulated
-time) and a segment is that part / (KEEP_SEGMENTS + 1), so an output stays within its part
+measured, over their sum, of the limit less RESERVE for the rest: every output keeps about the
+same window of the latest simulated time) and a segment is that part / (KEEP_SEGMENTS + 1), so an output stays within its part
 (one write at most over it). What the launcher derives from them after the session
-(timeseries.csv, setpoints.csv, the figures) covers the same window and has its share too.
+(timeseries.csv, setpoints.csv, the figures) covers the same window; the first two have shares,
+the figures live in the reserve.
 
 Nothing is dropped silently: every rotated output has a sidecar ``<file>.rotation.json``
 (rewritten at each rotation and at close) with its kept segments in order, each with its
@@ -38,9 +39,11 @@ MIN_SEGMENT_BYTES = 64 * 1024  # a segment is never smaller (a tiny limit still 
 # from a 5-minute session), the ground station's derived outputs included
 RATES = {
     "truth.csv": 162_000, "truth.ulg": 60_000, "autopilot.ulg": 51_000, "formation1.msgs": 54_000,
-    "formation2.msgs": 10_000, "timeseries.csv": 180_000, "setpoints.csv": 60_000,
+    "formation2.msgs": 10_000, "timeseries.csv": 180_000, "setpoints.csv": 37_000,
 }
-SHARES = {k: v / (sum(RATES.values()) + RATES["autopilot.ulg"]) for k, v in RATES.items()}  # two autopilot ULogs
+RESERVE = 0.1  # of the limit left to the rest: figures, process logs, world/indicator/summary files, the tlog
+SHARES = {k: (1.0 - RESERVE) * v / (sum(RATES.values()) + RATES["autopilot.ulg"])  # two autopilot ULogs
+          for k, v in RATES.items()}
 
 
 def limit_from_env(environ=os.environ) -> int | None:

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
+from numba import njit
 
 from autopilot.links.zenoh_link import ROLE_GROUND, ZenohLink
 from autopilot.protocols.messages import (TYPE_ESTIMATE, TYPE_L1_SHARE, TYPE_REFERENCE, TYPE_SETPOINT, VERSION, Estimate,
@@ -303,18 +304,33 @@ def check_truth(truth_csv: Path, truth: np.ndarray, t_col: int) -> None:
                                "incomplete")
 
 
-def read_truth(truth_csv: Path) -> tuple[list, np.ndarray]:
-    """(column names, rows (n, columns)) of the truth log and its kept segments, oldest first."""
-    names, parts = None, []
+@njit(cache=True)
+def euler_rows(q):
+    """(m, 4) unit quaternions -> (m, 3) ZYX Euler angles [rad], each row ``quat_to_euler``'s."""
+    out = np.empty((q.shape[0], 3))
+    for k in range(q.shape[0]):
+        roll, pitch, yaw = quat_to_euler(q[k])
+        out[k, 0], out[k, 1], out[k, 2] = roll, pitch, yaw
+    return out
+
+
+def read_truth(truth_csv: Path, columns=None) -> tuple[list, np.ndarray]:
+    """(column names, rows (n, len(names))) of the truth log and its kept segments, oldest
+    first; ``columns``: only these of the file's (those it has, in its order; the parse of a
+    long log is most of the post-processing's time), None: all."""
+    names, use, parts = None, None, []
     for path in kept_files(truth_csv):
         if not path.exists():
             raise IncompleteOutput(f"{path.parent.name}/{path.name} is missing (listed in the rotation sidecar)")
         with path.open() as f:
             head = f.readline().strip().split(",")
-            names = names or head
-            if head != names:
+            if names is None:
+                names = head if columns is None else [c for c in head if c in set(columns)]
+                use = [head.index(c) for c in names]
+                first = head
+            if head != first:
                 raise IncompleteOutput(f"{path.parent.name}/{path.name}: its columns differ from the first segment's")
-            parts.append(np.loadtxt(f, delimiter=",", ndmin=2))
+            parts.append(np.loadtxt(f, delimiter=",", ndmin=2, usecols=use))
     n = len(names)
     return names, np.concatenate([p.reshape(-1, n) for p in parts]) if parts else np.zeros((0, n))
 
@@ -326,7 +342,7 @@ def series_from_logs(truth_csv: Path, rec: Recorder) -> TimeSeries:
     if not truth_csv.exists():
         raise IncompleteOutput(f"{truth_csv.parent.name}/{truth_csv.name} is missing: the simulator wrote no "
                                "truth log; no indicators computed")
-    names, truth = read_truth(truth_csv)
+    names, truth = read_truth(truth_csv, ["t", *COLUMN_NAMES])
     col = {n: j for j, n in enumerate(names)}
     check_truth(truth_csv, truth, col["t"])
     n = len(truth)
@@ -356,9 +372,7 @@ def series_from_logs(truth_csv: Path, rec: Recorder) -> TimeSeries:
         v = data.estimate[i].values[k]
         out[rows, SLICES[f"r{i}_est"]] = v[:, 0:3]
         out[rows, SLICES[f"v{i}_est"]] = v[:, 3:6]
-        att = SLICES[f"att{i}_est"]
-        for r, q in zip(rows.tolist(), v[:, 6:10]):
-            out[r, att] = quat_to_euler(np.ascontiguousarray(q))
+        out[rows, SLICES[f"att{i}_est"]] = euler_rows(np.ascontiguousarray(v[:, 6:10]))
         out[rows, SLICES[f"hover_thrust_{i}"].start] = v[:, 14]
         out[rows, SLICES[f"hte_ratio_{i}"].start] = v[:, 15]
         out[rows, SLICES[f"hte_innov_{i}"].start] = v[:, 16]

@@ -1,8 +1,11 @@
-"""A long accelerated serve session stopped by SIGINT (issues 12 and 14): every child is gone
-within 2 s of the signal, the launcher ends 0, and every output is complete: the truth log has
-every row the simulator's summary counts, each ULog reads to the end, the formation logs and
-the indicators cover the session. The simulator's memory stays flat while it serves, and its
-live Foxglove view (``--live``) answers a WebSocket client with the truth as it flies."""
+"""A long accelerated serve session under a small size limit stopped by SIGINT (issues 12 and
+14): every child is gone within 2 s of the signal, the launcher ends 0, the whole run folder
+is under the limit, and every output is complete: the truth log has every row the simulator's
+summary counts less those the rotation deleted (and says it deleted), every ULog segment reads
+and the newest reaches the end of the session, the formation logs and the indicators cover the
+kept window, which indicators.json and events.txt name. The simulator's memory stays flat
+while it serves, and its live Foxglove view (``--live``) answers a WebSocket client with the
+truth as it flies."""
 from __future__ import annotations
 
 import json
@@ -19,7 +22,8 @@ from tests.integration.conftest import SitlRun, free_offset, pid_alive
 
 pytestmark = pytest.mark.integration
 
-SERVE_WALL_S = 45.0  # s of wall time served at --speed max (~2-4x real time on this 2-core machine)
+SERVE_WALL_S = 150.0  # s of wall time served at --speed max (0.5-2.5x real time on this 2-core machine)
+LIMIT_MB = 12.0  # the session's size limit (--max-output-mb): ~20 s of simulated time of every output
 STOP_S = 2.0  # s from SIGINT until every child has ended (issue 14)
 RSS_GROWTH_MB = 10.0  # MB the simulator's resident memory may grow between 10 s and the end of serving
 
@@ -60,7 +64,8 @@ def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path
     from autopilot.protocols.message_log import read_record
     live_port = _free_port()
     run = SitlRun(Path("tc1"), tmp_path / "serve", free_offset(),
-                  extra_cli=("--serve", "--speed", "max", "--live", "--live-port", str(live_port)))
+                  extra_cli=("--serve", "--speed", "max", "--live", "--live-port", str(live_port),
+                             "--max-output-mb", str(LIMIT_MB)))
     try:
         run.wait_for(r"serving: ground stations on udp", 120.0, where="stderr")
         pids = run.pids()
@@ -87,16 +92,35 @@ def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path
     assert 0.0 <= live_t <= sim_s  # the live view served the session's truth while it ran
     assert rss_late - rss_early < RSS_GROWTH_MB
     assert sim_s > 0.3 * SERVE_WALL_S  # flew the whole time (unpaced: 0.8-1.4x real time on this shared machine)
-    rows = (out / "sim" / "truth.csv").read_text().count("\n") - 1
-    assert rows == summary["truth_rows"] and summary["outputs_incomplete"] == []
+    from contract.output_budget import kept_files, read_rotation
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    print(f"run folder {size / 1e6:.2f} MB under a limit of {LIMIT_MB:g} MB")
+    assert size < LIMIT_MB * 1e6
+    rot = read_rotation(out / "sim" / "truth.csv")
+    assert rot["deleted"]["segments"] >= 1  # the session outgrew the limit: the oldest truth was deleted
+    rows = sum(p.read_text().count("\n") - 1 for p in kept_files(out / "sim" / "truth.csv"))
+    assert rows == summary["truth_rows"] - summary["truth_rows_deleted"] and summary["outputs_incomplete"] == []
+    assert summary["truth_rows_deleted"] == rot["deleted"]["records"] > 0
     assert summary["truth_last_t_s"] == pytest.approx(sim_s, abs=0.011)  # the last row: within one period
-    for name in ("logs/autopilot1.ulg", "logs/autopilot2.ulg", "sim/truth.ulg"):
-        log = ULog(str(out / name))
-        last = max(int(d.data["timestamp"][-1]) for d in log.data_list)
-        assert abs(last * 1e-6 - sim_s) < 0.05, (name, last, sim_s)  # read to the end of the session
-    msgs = read_record(out / "logs" / "formation2.msgs")
+    for name in ("logs/autopilot1.ulg", "logs/autopilot2.ulg", "sim/truth.csv"):
+        segments = kept_files(out / name)
+        if name.endswith(".csv"):
+            segments = [p.with_suffix(".ulg") for p in segments]
+        assert len(segments) >= 2, name  # rotated
+        for k, seg in enumerate(segments):
+            log = ULog(str(seg))  # every segment a whole ULog
+            last = max(int(d.data["timestamp"][-1]) for d in log.data_list)
+            if k == len(segments) - 1:
+                assert abs(last * 1e-6 - sim_s) < 0.05, (seg, last, sim_s)  # read to the end of the session
+    msgs = read_record(kept_files(out / "logs" / "formation2.msgs")[-1])
     assert abs(msgs[-1].time_usec * 1e-6 - sim_s) < 0.05
     ts = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
     assert len(ts) == rows
     ind = json.loads((out / "indicators.json").read_text())
     assert ind["t_m"] == pytest.approx(sim_s, abs=0.05)
+    assert ind["output_limit_bytes"] == int(LIMIT_MB * 1e6)
+    w0, w1 = ind["window_s"]
+    assert w1 == pytest.approx(sim_s, abs=0.05) and 0.0 < w0 < w1  # computed over the window kept
+    assert ind["outputs_rotated"]["sim/truth.csv"]["records_deleted"] == summary["truth_rows_deleted"]
+    events = (out / "events.txt").read_text()
+    assert "output limit: sim/truth.csv:" in events and f"indicators computed over t = {w0:.2f}" in events

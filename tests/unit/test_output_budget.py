@@ -13,7 +13,7 @@ import pytest
 from autopilot.processes.record_stream import RecordStream
 from autopilot.protocols.message_log import read_record, write_record
 from autopilot.protocols.messages import Estimate, MessageError, Reference, Setpoint
-from contract.output_budget import (KEEP_SEGMENTS, LIMIT_ENV, MIN_SEGMENT_BYTES, SHARES, kept_files, limit_from_env,
+from contract.output_budget import (KEEP_SEGMENTS, LIMIT_ENV, MIN_SEGMENT_BYTES, RESERVE, SHARES, kept_files, limit_from_env,
                                     part_bytes, read_rotation, segment_path)
 from ground_station.sitl.recording import check_truth, read_messages, read_truth, record_from
 from simulator.process.truth_log import COLUMN_NAMES, TruthLog
@@ -24,20 +24,20 @@ pytestmark = pytest.mark.unit
 
 def test_limit_from_the_environment_and_the_shares():
     """LIMIT_ENV in bytes (absent or 0: None); anything else a ValueError naming the variable;
-    the shares of the outputs (two autopilot ULogs) sum to 1."""
+    the shares of the outputs (two autopilot ULogs) sum to 1 less the reserve for the rest."""
     assert limit_from_env({}) is None and limit_from_env({LIMIT_ENV: "0"}) is None
     assert limit_from_env({LIMIT_ENV: "300000000"}) == 300_000_000
     for bad in ("-1", "3e8", "lots"):
         with pytest.raises(ValueError, match=LIMIT_ENV):
             limit_from_env({LIMIT_ENV: bad})
-    assert sum(SHARES.values()) + SHARES["autopilot.ulg"] == pytest.approx(1.0, abs=1e-12)
+    assert sum(SHARES.values()) + SHARES["autopilot.ulg"] == pytest.approx(1.0 - RESERVE, abs=1e-12)
     assert part_bytes(None, "truth.csv") is None
     with pytest.raises(ValueError, match="output kind 'x.csv'"):
         part_bytes(1000, "x.csv")
 
 
 def test_truth_log_rotates_within_its_part_and_keeps_the_newest_rows_byte_for_byte(tmp_path):
-    """300 rows under a 700 kB limit (truth's part 229 kB: segments of MIN_SEGMENT_BYTES): at
+    """300 rows under a 700 kB limit (truth's part 223 kB: segments of MIN_SEGMENT_BYTES): at
     most KEEP_SEGMENTS closed segments beside the live file, the csv + ULog bytes within the
     part plus one segment; kept + deleted rows = 300; the kept rows read back (read_truth) are
     the last rows of an unlimited log of the same flight, byte for byte; every kept ULog
@@ -132,7 +132,7 @@ def test_array_reader_equals_the_message_reader(tmp_path):
 
 
 def test_record_stream_rotates_and_the_record_joins_the_kept_segments(tmp_path):
-    """4,000 messages of formation node 1 under a 1 MB limit (its part 80 kB: segments of
+    """4,000 messages of formation node 1 under a 1 MB limit (its part 77 kB: segments of
     MIN_SEGMENT_BYTES): the kept segments hold the newest messages in order, kept + deleted =
     4,000, a log line per deletion; the record built from them (record_from) has the last
     logged setpoint per stamp as the dictionary the Recorder kept did."""
