@@ -15,8 +15,10 @@ Starts ``slung sitl --scenario tc1 --serve --speed 0`` on loopback, then
    measured during each flood;
 3. measures memory again, optionally keeps the session running ``--session-minutes``,
    or until vehicle 1's simulated clock reaches ``--session-sim-minutes``, stops it with SIGINT
-   and checks that every output is complete: the files exist, truth.csv has the rows the
-   simulator's summary says it wrote, and how long each child and the launcher took to end.
+   and checks that every output is complete: the files exist, truth.csv (its segments kept
+   under the session's size limit, ``--max-output-mb``) has the rows the simulator's summary
+   says it wrote less those the limit deleted, the indicators' window, the folder's size, and
+   how long each child and the launcher took to end.
 Prints one table: frames sent per port, children alive, lockstep factor before / under each
 flood / after, memory before and after, the stop's exit code and the outputs found.
 Loopback only; every flood stops after ``--frames`` frames or ``--seconds`` seconds.
@@ -214,6 +216,8 @@ def main() -> int:
     ap.add_argument("--session-minutes", type=float, default=0.0, help="keep the session this long before the stop")
     ap.add_argument("--session-sim-minutes", type=float, default=0.0,
                     help="keep the session until this much simulated time has flown (accelerated), then stop")
+    ap.add_argument("--max-output-mb", type=float, default=None,
+                    help="the session's size limit (slung sitl --max-output-mb; default: the launcher's, 300 MB)")
     ap.add_argument("--port-offset", type=int, default=37)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--out", default=None)
@@ -222,7 +226,8 @@ def main() -> int:
     ports = Ports(a.port_offset)
     out = Path(a.out or f"/tmp/soak-{os.getpid()}")
     launcher = subprocess.Popen([sys.executable, "-m", "ground_station.cli", "sitl", "--scenario", "tc1", "--serve",
-                                 "--speed", "0", "--port-offset", str(a.port_offset), "--out", str(out)],
+                                 "--speed", "0", "--port-offset", str(a.port_offset), "--out", str(out)]
+                                + ([] if a.max_output_mb is None else ["--max-output-mb", f"{a.max_output_mb:g}"]),
                                 cwd=ROOT, stderr=subprocess.PIPE, text=True, start_new_session=True)
     rows = []
     try:
@@ -285,14 +290,24 @@ def main() -> int:
         missing = [f for f in OUTPUTS if not (out / f).is_file()]
         rows.append(("outputs present", "yes" if not missing else f"missing {missing}"))
         if (out / "sim/simulator_summary.json").is_file() and (out / "sim/truth.csv").is_file():
+            from contract.output_budget import kept_files
             summary = json.loads((out / "sim/simulator_summary.json").read_text())
-            with open(out / "sim/truth.csv", "rb") as f:
-                rows_on_disk = sum(1 for _ in f) - 1  # one header line of column names
-            rows.append(("truth.csv rows on disk / in the summary",
-                         f"{rows_on_disk} / {summary.get('truth_rows')} (incomplete: {summary.get('outputs_incomplete')})"))
+            rows_on_disk = 0
+            for seg in kept_files(out / "sim/truth.csv"):  # the segments the size limit kept
+                with open(seg, "rb") as f:
+                    rows_on_disk += sum(1 for _ in f) - 1  # one header line of column names
+            deleted = summary.get("truth_rows_deleted", 0)
+            rows.append(("truth.csv rows on disk / in the summary - deleted by the limit",
+                         f"{rows_on_disk} / {summary.get('truth_rows')} - {deleted} "
+                         f"(incomplete: {summary.get('outputs_incomplete')})"))
+        if (out / "indicators.json").is_file():
+            ind = json.loads((out / "indicators.json").read_text())
+            w = ind.get("window_s")
+            rows.append(("indicators' window [s] (size limit [MB])",
+                         f"{w[0]:.1f}-{w[1]:.1f} ({(ind.get('output_limit_bytes') or 0) / 1e6:g})" if w else "none"))
         sizes = {str(pth.relative_to(out)): pth.stat().st_size for pth in out.rglob("*") if pth.is_file()}
-        rows.append(("output size [MiB] (largest file)", f"{sum(sizes.values()) / 2**20:.0f} "
-                     f"({max(sizes, key=sizes.get)} {max(sizes.values()) / 2**20:.0f})"))
+        rows.append(("output size [MB] (largest file)", f"{sum(sizes.values()) / 1e6:.0f} "
+                     f"({max(sizes, key=sizes.get)} {max(sizes.values()) / 1e6:.0f})"))
     finally:
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)

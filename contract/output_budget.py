@@ -38,7 +38,7 @@ MIN_SEGMENT_BYTES = 64 * 1024  # a segment is never smaller (a tiny limit still 
 # 389 MB, timeseries.csv 430 MB, each autopilot ULog 122 MB, formation 1's log 129 MB; the others
 # from a 5-minute session), the ground station's derived outputs included
 RATES = {
-    "truth.csv": 162_000, "truth.ulg": 60_000, "autopilot.ulg": 51_000, "formation1.msgs": 54_000,
+    "truth.csv": 162_000, "truth.ulg": 52_000, "autopilot.ulg": 51_000, "formation1.msgs": 54_000,
     "formation2.msgs": 10_000, "timeseries.csv": 180_000, "setpoints.csv": 37_000,
 }
 RESERVE = 0.1  # of the limit left to the rest: figures, process logs, world/indicator/summary files, the tlog

@@ -239,9 +239,12 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
                 gcs.close()  # the port is the outside ground station's now (QGC, MAVProxy, a script)
                 print(f"[sitl] serving: ground stations on udp {HOST}:{ports.gcs}; Ctrl-C stops", file=sys.stderr,
                       flush=True)
+                watch = _Liveness()
                 while outcome(procs, started=True, tolerated=FORMATION_NODES) is None:
                     procs.wait_change(POLL_S)
                     rec.poll()
+                    ref = rec.latest_reference  # a stopped child is named while serving too
+                    _watch_children(procs, rec, flight, watch, ref.time_usec * 1e-6 if ref else 0.0, progress)
             else:
                 _start_mission(gcs, s, home, flight.events)
                 _follow(gcs, s, procs, rec, flight, progress)

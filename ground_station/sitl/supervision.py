@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -156,6 +157,11 @@ class Processes:
                 out.append(n)
         return out
 
+    def state(self, name: str) -> str | None:
+        """The child's Linux process state (R, S, T, Z, ...), None when it is gone."""
+        p = self.procs[name]
+        return process_state(p.pid) if self.code(name) is None else None
+
     def last_line(self, name: str) -> str:
         try:
             lines = (self.out / "logs" / f"{name}.log").read_text().strip().splitlines()
@@ -267,6 +273,23 @@ END_GRACE_S = 10.0  # s an autopilot's "link lost" may precede the simulator's n
 CLEAN_STOP_GRACE_S = 1.0  # s a child's clean exit waits for the launcher's own signal
 
 
+_SILENT = re.compile(r"vehicle (\d+) \(port \d+\)")
+
+
+def silent_autopilots(simulator_line: str) -> list[str]:
+    """The autopilots a simulator's "link is silent" end names (``hil_server``'s lockstep wait:
+    "vehicle 1 (port 4560) and vehicle 2 (port 4561): no HIL_ACTUATOR_CONTROLS ... the link is
+    silent", or ``hil_link``'s "vehicle 2 (port 4561): the autopilot read nothing for 30 s"),
+    e.g. ["autopilot1"]; [] for any other line."""
+    if "the link is silent" in simulator_line:
+        head = simulator_line.split(": no HIL_ACTUATOR_CONTROLS")[0]
+    elif "the autopilot read nothing" in simulator_line:  # hil_link: its send buffer stayed full
+        head = simulator_line.split(": the autopilot read nothing")[0]
+    else:
+        return []
+    return [f"autopilot{m}" for m in _SILENT.findall(head)]
+
+
 def outcome(procs: Processes, started: bool, tolerated=()) -> str | None:
     """None while every child runs; "done" when the simulator ended normally (exit 0); else
     raises SitlError naming the first child that ended, how, and its last log line.
@@ -292,6 +315,12 @@ def outcome(procs: Processes, started: bool, tolerated=()) -> str | None:
         # a child that ended cleanly was stopped by a signal: a Ctrl-C to the process group
         # reaches the children first; give our own SIGINT a moment to arrive (KeyboardInterrupt)
         time.sleep(CLEAN_STOP_GRACE_S)
+    if procs.code("simulator") == EXIT_LINK_LOST and not killed:  # its end says who went silent
+        hung = silent_autopilots(procs.last_line("simulator"))
+        if hung:  # the simulator noticed; the autopilot is the one that stopped answering (busy, hung or stopped)
+            how = ", ".join(f"{n} (process state {procs.state(n) or 'gone'})" for n in hung)
+            raise SitlError(f"process {hung[0]} stopped answering: its HIL link was silent until the simulator's "
+                            f"link timeout ended the run ({how}); simulator: {procs.last_line('simulator')}")
     rest = [f"{n} {describe_exit(c)}" for n, c in procs.dead() if n != first and n not in tolerated]
     then = f" (then: {', '.join(rest)})" if rest else ""
     raise SitlError(f"process {first} died ({describe_exit(code)}): {procs.last_line(first)}{then}")

@@ -194,7 +194,8 @@ class TruthLog:
             if part is not None:
                 part += part_bytes(limit, "truth.ulg")
             self.rotation = Rotation([self.path, out / "truth.ulg"], part)
-            self._live_bytes = len(HEADER)
+            self._live_bytes = len(HEADER)  # of the live truth.csv
+            self._live_rows = 0
 
     @property
     def n(self) -> int:
@@ -226,6 +227,10 @@ class TruthLog:
         text = (ROW_FORMAT * n) % tuple(self._buf[:n].ravel().tolist())
         held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
         try:  # the write and the count as one step: a signal waits until both are done
+            if self.rotation.active and self._live_rows:  # a batch that would overfill the segment opens the next
+                live = self._live_bytes + self._ulog._f.tell()
+                if self.rotation.due(live + n * live / self._live_rows):
+                    self._rotate()
             self._f.write(text)
             self._f.flush()
             self._ulog.write_rows(self._buf[:n])
@@ -235,8 +240,7 @@ class TruthLog:
             self._row = 0
             self.rotation.note(self.last_t_s, n)
             self._live_bytes += len(text)
-            if self.rotation.due(self._live_bytes + self._ulog._f.tell()):
-                self._rotate()
+            self._live_rows += n
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
@@ -250,6 +254,7 @@ class TruthLog:
         self._f.write(HEADER)
         self._f.flush()
         self._live_bytes = len(HEADER)
+        self._live_rows = 0
         self._ulog = TruthULog(self.path.parent / "truth.ulg", SLICES)
 
     @property

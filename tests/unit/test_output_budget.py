@@ -37,7 +37,7 @@ def test_limit_from_the_environment_and_the_shares():
 
 
 def test_truth_log_rotates_within_its_part_and_keeps_the_newest_rows_byte_for_byte(tmp_path):
-    """300 rows under a 700 kB limit (truth's part 223 kB: segments of MIN_SEGMENT_BYTES): at
+    """300 rows under a 700 kB limit (truth's part 226 kB: segments of MIN_SEGMENT_BYTES): at
     most KEEP_SEGMENTS closed segments beside the live file, the csv + ULog bytes within the
     part plus one segment; kept + deleted rows = 300; the kept rows read back (read_truth) are
     the last rows of an unlimited log of the same flight, byte for byte; every kept ULog
@@ -132,7 +132,7 @@ def test_array_reader_equals_the_message_reader(tmp_path):
 
 
 def test_record_stream_rotates_and_the_record_joins_the_kept_segments(tmp_path):
-    """4,000 messages of formation node 1 under a 1 MB limit (its part 77 kB: segments of
+    """4,000 messages of formation node 1 under a 1 MB limit (its part 81 kB: segments of
     MIN_SEGMENT_BYTES): the kept segments hold the newest messages in order, kept + deleted =
     4,000, a log line per deletion; the record built from them (record_from) has the last
     logged setpoint per stamp as the dictionary the Recorder kept did."""
@@ -152,3 +152,41 @@ def test_record_stream_rotates_and_the_record_joins_the_kept_segments(tmp_path):
     sp = [m for m in kept if isinstance(m, Setpoint)]
     assert np.array_equal(rec.setpoint[1].t, [s.time_usec for s in sp]) and len(rec.setpoint[2].t) == 0
     assert np.array_equal(rec.reference.t, [m.time_usec for m in kept if isinstance(m, Reference)])
+
+
+@pytest.mark.parametrize("argv, limit, refused", [
+    (("--serve",), 300_000_000, None),  # DEFAULT_LIMIT_MB
+    (("--serve", "--max-output-mb", "12"), 12_000_000, None),
+    (("--serve", "--max-output-mb", "0"), None, None),  # no limit
+    ((), None, None),  # a run of the scenario's duration: every output whole
+    (("--max-output-mb", "12"), None, "--max-output-mb 12: a limit of served sessions (--serve)"),
+    (("--serve", "--max-output-mb", "-1"), None, "--max-output-mb -1: a size in MB >= 0"),
+    (("--serve", "--max-output-mb", "nan"), None, "--max-output-mb nan: a size in MB >= 0"),
+])
+def test_the_cli_limit_and_its_refusals(argv, limit, refused):
+    """``slung sitl --max-output-mb``: the limit in bytes the launcher gives the processes, and
+    what is refused before anything starts (the reason named)."""
+    from ground_station import cli
+    a = cli.build_parser().parse_args(["sitl", "--scenario", "tc1", *argv])
+    got = cli.sitl_refusals(a)
+    if refused is None:
+        assert got == [] and cli._output_limit(a) == limit
+    else:
+        assert len(got) == 1 and got[0].startswith(refused), got
+
+
+@pytest.mark.parametrize("line, names", [
+    ("[sim] FAILED: vehicle 1 (port 4560): no HIL_ACTUATOR_CONTROLS (lockstep) for step 812 (time_usec 1624000) "
+     "within 30 s: the link is silent (812 steps, 1.624 s simulated, 40.1 s wall)", ["autopilot1"]),
+    ("[sim] FAILED: vehicle 1 (port 4600) and vehicle 2 (port 4601): no HIL_ACTUATOR_CONTROLS (lockstep) for step 5 "
+     "(time_usec 10000) within 30 s: the link is silent (5 steps)", ["autopilot1", "autopilot2"]),
+    ("[sim] FAILED: vehicle 2 (port 4561): the autopilot read nothing for 30 s (send buffer full) (9 steps)",
+     ["autopilot2"]),
+    ("[sim] stopped: duration 40 s reached (20000 steps)", []),
+])
+def test_the_silent_autopilot_is_named_from_the_simulators_end(line, names):
+    """A busy-hung autopilot keeps its process state and its Zenoh liveliness; the simulator's
+    link timeout names its HIL link (hil_server's and hil_link's words): the launcher blames the
+    autopilot behind it (supervision.silent_autopilots), not the simulator that noticed."""
+    from ground_station.sitl.supervision import silent_autopilots
+    assert silent_autopilots(line) == names
