@@ -124,3 +124,27 @@ def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path
     assert ind["outputs_rotated"]["sim/truth.csv"]["records_deleted"] == summary["truth_rows_deleted"]
     events = (out / "events.txt").read_text()
     assert "output limit: sim/truth.csv:" in events and f"indicators computed over t = {w0:.2f}" in events
+
+
+def test_a_stopped_autopilot_is_named_while_serving(tmp_path):
+    """SIGSTOP of autopilot 1 in a served session: it keeps its sockets and its Zenoh
+    liveliness, the lockstep waits for it. The launcher names autopilot1 from its process state
+    (T, two looks 1 s apart) well before the simulator's 30 s HIL timeout, not the simulator
+    that waits for it; non-zero exit, every child reaped (the stopped one after the SIGTERM grace)."""
+    run = SitlRun(Path("tc1"), tmp_path / "serve", free_offset(), extra_cli=("--serve", "--speed", "max"))
+    try:
+        run.wait_for(r"serving: ground stations on udp", 120.0, where="stderr")
+        time.sleep(2.0)
+        t0 = time.monotonic()
+        os.kill(run.pids()["autopilot1"], signal.SIGSTOP)
+        code = run.wait(60.0)
+        took = time.monotonic() - t0
+        err = run.stderr()
+        run.assert_clean()
+    finally:
+        run.kill_all()
+    print(f"\nautopilot1 SIGSTOP while serving: exit {code} after {took:.1f} s: {err.strip().splitlines()[-1]}")
+    assert code == 2, err[-2000:]
+    assert "process autopilot1 stopped answering (process state T" in err, err[-2000:]
+    assert "process simulator" not in err and "process autopilot2" not in err
+    assert took < 30.0  # before the simulator's HIL link timeout (world.json link_timeout_s 30 s)
