@@ -40,7 +40,7 @@ from simulator.plant.atmosphere import isa
 from simulator.plant.dynamics import AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_THRUST
 from contract.frames import quat_to_euler
 from simulator.process.truth_ulog import TruthULog
-from contract.output_budget import Rotation, limit_from_env, part_bytes
+from contract.output_budget import Rotation, part_bytes
 from contract.timing import DECIMATION  # plant steps per row: 500 Hz / 100 Hz
 from contract.truth_columns import IDEAL_POWER_GROUP, PAYLOAD_GROUPS, ROT as TRUTH_ROT, agent_groups, column_layout
 
