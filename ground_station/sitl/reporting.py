@@ -107,6 +107,6 @@ def rotation_report(out, ts: TimeSeries, limit_bytes: int | None) -> tuple[dict,
                            f"records, {gone['bytes'] / 1e6:.1f} MB, t = {gone['first_t_s']:.2f}-"
                            f"{gone['last_t_s']:.2f} s); kept {len(rot['kept'])} segments"))
     if window is not None and ind["outputs_rotated"]:
-        events.append((window[0], f"indicators computed over t = {window[0]:.2f}-{window[1]:.2f} s (the window every "
-                                  "output still covers under the size limit)"))
+        events.append((window[0], f"indicators computed over t = {window[0]:.2f}-{window[1]:.2f} s (the truth the size "
+                                  "limit kept, its rows with the mission's Reference)"))
     return ind, events
