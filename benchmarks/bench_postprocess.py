@@ -31,7 +31,7 @@ def main() -> int:
     from ground_station.sitl.reporting import sitl_fallbacks
     rec = recording.Recorder.__new__(recording.Recorder)  # the record of the logs, no Zenoh link
     rec.logs = [run / "logs" / f"formation{i}.msgs" for i in (1, 2)]
-    rec._raw, rec._data, rec._closed, rec._keep = [], None, True, False
+    rec._raw, rec._data, rec._closed = [], None, True
     times = {}
     scratch = Path(tempfile.mkdtemp(prefix="postprocess_"))
     try:

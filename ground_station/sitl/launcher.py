@@ -48,7 +48,7 @@ from ground_station.missions.mission_build import default_home
 from ground_station.reports.timeseries import TimeSeries
 from ground_station.scenario import Scenario
 from ground_station.sitl import trust
-from ground_station.sitl.recording import Recorder, mission_events, series_from_logs, write_setpoints
+from ground_station.sitl.recording import SERVE_KEEP, Recorder, mission_events, series_from_logs, write_setpoints
 from ground_station.sitl.reporting import (cut_at, fault_event, mission_end_s, rotation_report, sitl_fallbacks,
                                           sitl_indicators)
 from contract.output_budget import LIMIT_ENV
@@ -223,7 +223,7 @@ def _fly(s: Scenario, controller: str, out: Path, ports: Ports, param_args: list
         start_children(procs, out, s, controller, ports, namespace, home, param_args, serve, formation_logs, extra,
                        run_trust.autopilot_args())
         flight.rec = rec = Recorder(namespace, ports.zenoh, formation_logs, run_trust.zenoh_credentials(),
-                                    keep=not serve)  # serving: only the latest (memory flat all day)
+                                    keep=SERVE_KEEP if serve else None)  # serving: memory flat all day
         if main_thread:  # a native library must not have taken Ctrl-C away from us
             signal.signal(signal.SIGINT, on_term)
         # serving: the launcher listens on a free port (the vehicles learn it from its heartbeats),

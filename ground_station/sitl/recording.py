@@ -8,8 +8,8 @@ joins them with the simulator's truth log (``sim/truth.csv``, its kept segments)
 series of ``slung run``; ``write_setpoints`` writes ``setpoints.csv`` (every formation Setpoint
 of the nodes' logs: stamp, agent, mode 0 L1 / 1 BASELINE / 2 HOVER, acceleration and L1 part
 [m/s^2], swing [rad, rad/s]). All of it is array work (numpy), a few seconds for 40 simulated
-minutes, and memory bounded by what is on disk: in serve mode the Recorder keeps no References
-from Zenoh (formation node 1 logs every one it used), only the latest.
+minutes, and memory bounded by what is on disk: in serve mode the Recorder keeps only the
+newest SERVE_KEEP References from Zenoh (formation node 1 logs every one it used).
 Nothing is computed from an incomplete truth log: ``check_truth`` holds ``sim/truth.csv``
 against the row count and last stamp of ``sim/simulator_summary.json`` (the simulator writes it
 last, on any stop it survives; rows the rotation deleted are counted there) and raises
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import struct
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +36,8 @@ from ground_station.reports.timeseries import COLUMN_NAMES, SLICES, TimeSeries
 from ground_station.sitl.supervision import SitlError
 
 RECORDER_CAPACITY = 1 << 16  # References queued between two polls (50 ms): minutes of traffic at 10x real time
+SERVE_KEEP = 60_000  # References a served session keeps from Zenoh (10 simulated minutes at 100 Hz, ~8 MB):
+# formation node 1 logs every one it used; these fill in for a node lost (and cover the size limit's window)
 _LEN = struct.Struct("<I")
 # a message as stored: the header of messages.py then N float64 (little-endian, unaligned)
 _N = {TYPE_ESTIMATE: Estimate.N, TYPE_REFERENCE: Reference.N, TYPE_SETPOINT: Setpoint.N, TYPE_L1_SHARE: L1Share.N}
@@ -158,17 +161,17 @@ class Recorder:
     two lockstep cores ~10 % of a core.
 
     Samples queue on Zenoh's side (a FIFO handler: no Python runs on Zenoh's threads) and are
-    kept as raw bytes by :meth:`poll` (``keep``; a served session keeps only the latest: its
-    memory stays flat); they are decoded once, after the run (``data``)."""
+    kept as raw bytes by :meth:`poll` (``keep``: at most that many, the newest; None: all; a
+    served session keeps SERVE_KEEP: its memory stays flat); they are decoded once, after the
+    run (``data``)."""
 
     def __init__(self, namespace: str, base_port: int, logs: list[Path], credentials: dict | None = None,
-                 keep: bool = True):
+                 keep: int | None = None):
         self.link = ZenohLink(namespace, ROLE_GROUND, base_port, log_prefix="[sitl]", credentials=credentials)
         self.logs = logs
         self._sub = self.link.session.declare_subscriber(key(namespace, "reference"),
                                                          zenoh.handlers.FifoChannel(RECORDER_CAPACITY))
-        self._raw: list[bytes] = []
-        self._keep = keep
+        self._raw = deque(maxlen=keep)  # the newest ``keep`` References (all: None)
         self._data: FormationRecord | None = None
         self._closed = False
         self.latest_reference: Reference | None = None
@@ -178,8 +181,7 @@ class Recorder:
         last = None
         while (sample := self._sub.try_recv()) is not None:
             last = bytes(sample.payload.to_bytes())
-            if self._keep:
-                self._raw.append(last)
+            self._raw.append(last)
         if last is not None:
             try:
                 self.latest_reference = Reference.decode(last)
