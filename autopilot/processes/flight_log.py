@@ -136,6 +136,10 @@ class FlightLog:
         """One formation step's topics from the autopilot ``node`` (``autopilot_node.Node``)."""
         ap, est = node.ap, node.ap.estimator
         t = int(t_us)
+        if self.rotation.active and self.rotation.due(self._f.tell()):  # a full segment: the next one
+            self._f.close()  # (rotated before a step, so that no segment is left without data)
+            self.rotation.rotate()
+            self._begin()
         pos, vel, q = est.position.tolist(), est.velocity.tolist(), est.quat.tolist()  # floats: fast to pack
         ok = bool(est.initialised)
         yaw = float(quat_to_euler(est.quat)[2]) if ok else NAN
@@ -177,10 +181,6 @@ class FlightLog:
             self._flushed = now
         if self.rotation.active:  # a served session's size limit (output_budget.py)
             self.rotation.note(t * 1e-6)
-            if self.rotation.due(self._f.tell()):
-                self._f.close()
-                self.rotation.rotate()
-                self._begin()
 
     def statustext(self, t_us: int, severity: int, text: str) -> None:
         """A STATUSTEXT as a logged string (MAVLink severity 0..7 = ULog level)."""

@@ -36,13 +36,13 @@ class RecordStream:
         self._bytes = 0  # in the live segment
 
     def append(self, message: bytes) -> None:
+        if self.rotation.active and self.rotation.due(self._bytes):  # before a record: no segment is empty
+            self._rotate()
         self._f.write(_LEN.pack(len(message)) + message)
         self.n += 1
         self._bytes += _LEN.size + len(message)
         if self.rotation.active:
             self.rotation.note(_STAMP.unpack_from(message, 8)[0] * 1e-6 if len(message) >= 16 else None)
-            if self.rotation.due(self._bytes):
-                self._rotate()
         now = self._clock()
         if now - self._flushed >= FLUSH_S:
             self._f.flush()

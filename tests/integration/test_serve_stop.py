@@ -108,7 +108,8 @@ def test_long_serve_session_stops_within_2_s_with_every_output_complete(tmp_path
             segments = [p.with_suffix(".ulg") for p in segments]
         assert len(segments) >= 2, name  # rotated
         for k, seg in enumerate(segments):
-            log = ULog(str(seg))  # every segment a whole ULog
+            log = ULog(str(seg))  # every segment a whole ULog, none without data
+            assert log.data_list, seg
             last = max(int(d.data["timestamp"][-1]) for d in log.data_list)
             if k == len(segments) - 1:
                 assert abs(last * 1e-6 - sim_s) < 0.05, (seg, last, sim_s)  # read to the end of the session
