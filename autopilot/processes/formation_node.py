@@ -51,6 +51,7 @@ from autopilot.processes.formation_component import (NODE_SPIN_S, ComponentOptio
                                                      local_inbox, warm_up)
 from autopilot.processes.record_stream import RecordStream
 from autopilot.protocols.messages import Estimate, Reference, Setpoint, key
+from contract.output_budget import limit_from_env
 from contract.exit_codes import EXIT_OK, exit_now
 from contract.ports import ZENOH_PORT_BASE
 from autopilot.links.zenoh_link import (AHEAD_USEC, ROLE_FORMATION_1, ROLE_FORMATION_2, ZenohLink, declare_alive,
@@ -140,7 +141,9 @@ class ComposedFormation:
             self.local[("reference", None)] = local_inbox(key(link.namespace, "reference"), Reference.decode)
         self.setpoints = local_inbox(key(link.namespace, "setpoint", agent), Setpoint.decode,
                                      ahead_usec=AHEAD_USEC, log_prefix=log_prefix)
-        self.record = RecordStream(a.log) if a.log else None
+        self.record = (RecordStream(a.log, limit=limit_from_env(),  # rotated under a served session's limit
+                                    log=lambda line: print(f"{self.tag} {line}", file=sys.stderr, flush=True))
+                       if a.log else None)
         self.log_path = a.log
         self.component = FormationComponent(o, link, self.tag, self.record, local=self.local,
                                             own_setpoint=self.setpoints)
@@ -208,7 +211,9 @@ def main(argv=None) -> int:
     warm_up(o.agent, o.controller, o.values, o.unmatched)
     link = ZenohLink(a.namespace, ROLE_FORMATION_1 if a.agent == 1 else ROLE_FORMATION_2,
                      a.zenoh_base_port, a.zenoh_router, log_prefix=tag)
-    record = RecordStream(a.log) if a.log else None  # written as the run goes (record_stream.py)
+    record = (RecordStream(a.log, limit=limit_from_env(),  # written as the run goes, rotated under a served
+                           log=lambda line: print(f"{tag} {line}", file=sys.stderr, flush=True))  # session's limit
+              if a.log else None)
     comp = FormationComponent(o, link, tag, record)
     alive_token = declare_alive(link, f"formation{a.agent}")  # noqa: F841 (kept for the process's life)
     other = f"formation{3 - a.agent}"
