@@ -41,7 +41,6 @@ from simulator.plant.dynamics import AUX_CABLE_TENSION, AUX_SHAFT_POWER, AUX_THR
 from contract.frames import quat_to_euler
 from simulator.process.truth_ulog import TruthULog
 from contract.output_budget import Rotation, part_bytes
-from contract.timing import DECIMATION  # noqa: F401 (plant steps per row: 500 Hz / 100 Hz; named in the docstring)
 from contract.truth_columns import IDEAL_POWER_GROUP, PAYLOAD_GROUPS, ROT as TRUTH_ROT, agent_groups, column_layout
 
 ROT = tuple(str(k) for k in range(1, layout.N_ROTORS + 1))
