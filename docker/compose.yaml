@@ -10,12 +10,16 @@
 # (ARCHITECTURE.md, Trust: `slung sitl` turns them on for its own runs).
 #   docker compose -f docker/compose.yaml up
 #   SCENARIO=tc2 START_D=-50 CONTROLLER=baseline docker compose -f docker/compose.yaml up
-# (START_D: the scenario's start height, NED down [m]: tc1 -20, tc2 -50)
+# (START_D: the scenario's start height, NED down [m]: tc1 -20, tc2 -50; OUTPUT_LIMIT_BYTES: the
+# outputs' size limit, default 300 MB, 0 = none)
 x-image: &image
   build: {context: .., dockerfile: docker/Dockerfile}
   image: slung-sitl:latest
 x-env: &env
   NAMESPACE: ${NAMESPACE:-default}
+  # the outputs' size limit of every process [bytes] (contract/output_budget.py: rotated
+  # segments, the oldest deleted and reported), as `slung sitl --serve`'s default 300 MB; 0: none
+  SLUNG_OUTPUT_LIMIT_BYTES: ${OUTPUT_LIMIT_BYTES:-300000000}
 services:
   zenoh:
     <<: *image

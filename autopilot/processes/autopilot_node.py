@@ -281,6 +281,7 @@ class Node:
         self.reached = (-1, 0)  # (last item reached, how many) of the stored mission: Reference, vehicle 2
         self.leader_reference = None  # vehicle 2: Agent 1's Reference inbox (its mission progress)
         self.leader_progress = (-1, 0)  # vehicle 2: (current item, reached count) last reported
+        self.leader_finished = False  # vehicle 2: vehicle 1's Reference says the formation's mission is done
         self.failures: list[InjectFailure] = []
         self.gps = None
         self.fallback = False  # the setpoint inbox went stale (no setpoint within --setpoint-timeout)
@@ -470,11 +471,18 @@ class Node:
             seq = self.leader_progress[0]  # the formation's mission, as vehicle 1 runs it
         else:
             seq = (self.resume_seq or 0) if (m is None or self.mode_run) else m.current_seq
+        if self.agent == 2 and self.leader_progress[0] >= 0:
+            finished = self.leader_finished
+        else:
+            finished = m is not None and m.finished and not self.mode_run
         active = m is not None and not m.finished and not self.mode_run
+        # MISSION_CURRENT.mission_state as PX4 sends it: COMPLETE once the last item is done (what
+        # MAVSDK's is_mission_finished reads), ACTIVE while it runs, NOT_STARTED otherwise
+        state = (mavlink.MISSION_STATE_COMPLETE if finished else
+                 mavlink.MISSION_STATE_ACTIVE if active else mavlink.MISSION_STATE_NOT_STARTED)
         rates = self.ap._last_gyro - est.gyro_bias  # the estimated body rates [rad/s] (PX4: vehicle_angular_velocity)
         return VehicleStatus(self.armed, self.mode, est.position.copy(), est.velocity.copy(), est.quat.copy(),
-                             rates, seq, len(self.missions.items),
-                             mavlink.MISSION_STATE_ACTIVE if active else mavlink.MISSION_STATE_NOT_STARTED,
+                             rates, seq, len(self.missions.items), state,
                              self.ap.hover_thrust_estimate(), gps=self.gps, battery=self.battery.state(),
                              estimator={"initialised": est.initialised, "status": est.status,
                                         "variances": est.covariance_diagonal()},
@@ -648,6 +656,7 @@ class Node:
         if ref.reached_count != count and ref.reached_count > 0 and ref.reached_item >= 0:
             self.gcs.mission_item_reached(ref.reached_item)
         self.leader_progress = (ref.current_item, ref.reached_count)
+        self.leader_finished = bool(ref.finished)
 
     def _agent2_position(self, t_us: int):
         """Agent 2's estimated position of the previous formation period (MIS_ACC_MODE 2), as the

@@ -2,11 +2,9 @@
 --signing off`` (issue 13): the unmodified client sets PX4's cruise speed MPC_XY_CRUISE with its
 param plugin, uploads a two-waypoint plan with ``Mission.upload_mission`` (MAVSDK turns it into
 MISSION_ITEM_INTs in GLOBAL_RELATIVE_ALT_INT), starts it and sees its progress
-(``mission_progress``: item 0 current, then item 1 once 0 is reached).
-
-Known gap (noted, not asserted): MAVSDK's ``is_mission_finished`` stays False after the vehicle's
-"mission finished" STATUSTEXT; its progress drops to -1 in between (the vehicle's MISSION_CURRENT
-after the end does not keep the last item as PX4's does)."""
+(``mission_progress``: item 0 current, then item 1 once 0 is reached) and its
+``is_mission_finished`` turn True after the vehicle's "mission finished" (MISSION_CURRENT's
+mission_state COMPLETE, as PX4 sends it; MAVSDK's mission_impl reads that state)."""
 from __future__ import annotations
 
 import math
@@ -63,6 +61,12 @@ def test_mavsdk_mission_plugin_uploads_starts_and_reports_progress(tmp_path):
             time.sleep(0.2)
         assert (0, 2) in progress and (1, 2) in progress, progress
         assert progress.index((0, 2)) < progress.index((1, 2))  # item 0 reached, then item 1 current
+        deadline = time.monotonic() + 120.0
+        while not mission.is_mission_finished() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert mission.is_mission_finished(), progress
+        p = mission.mission_progress()
+        assert (p.current, p.total) == (2, 2)  # MAVSDK: current = total once finished
     finally:
         if sdk is not None:
             sdk.destroy()

@@ -82,3 +82,20 @@ def test_image_ships_the_data_warms_numba_and_ignores_the_rest():
     assert "warm_up_cores()" in docker  # compiled at build: no container compiles at start
     ignore = (ROOT / ".dockerignore").read_text().split()
     assert {".git", ".venv", "runs", "tests"} <= set(ignore)
+
+
+def test_every_process_writes_under_the_served_size_limit():
+    """A containerised session runs as long as the user keeps it up: every process gets the
+    launcher's served default size limit (contract/output_budget.py LIMIT_ENV, DEFAULT_LIMIT_MB),
+    which limit_from_env reads back as that many bytes."""
+    from contract.output_budget import DEFAULT_LIMIT_MB, LIMIT_ENV, limit_from_env
+    text = COMPOSE.read_text()
+    env = text.split("x-env: &env\n", 1)[1].split("\nservices:\n", 1)[0]
+    m = re.search(rf"^  {LIMIT_ENV}: (.+)$", env, re.M)
+    assert m, env
+    value = _expand(m.group(1).strip())
+    assert limit_from_env({LIMIT_ENV: value}) == round(DEFAULT_LIMIT_MB * 1e6)
+    # every process service (not the router, the world file or the one-shot GCS) takes that environment
+    for name in ("simulator", "autopilot1", "autopilot2", "formation1", "formation2"):
+        block = re.search(rf"\n  {name}:\n((?:    .*\n)+)", text).group(1)
+        assert "environment: *env" in block, name
