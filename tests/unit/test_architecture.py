@@ -120,3 +120,11 @@ def test_each_package_shows_its_layers():
             assert len([f for f in (ROOT / package / sub).glob("*.py") if f.name != "__init__.py"]) >= 1
         top = sorted(f.name for f in (ROOT / package).glob("*.py") if f.name != "__init__.py")
         assert len(top) <= 2, (package, top)  # autopilot: params, nominal; ground_station: cli, scenario
+
+
+def test_no_two_test_modules_share_a_name():
+    """tests/ has no __init__.py: pytest imports each test module by its file name, and a second
+    module of the same name in another folder stops the whole collection ("import file
+    mismatch"), so every test file name is unique across tests/unit and tests/integration."""
+    names = [p.name for p in (ROOT / "tests").rglob("test_*.py")]
+    assert len(names) == len(set(names)), sorted(n for n in set(names) if names.count(n) > 1)
