@@ -214,3 +214,10 @@ def _numba_cores_compiled():
     from ground_station.sitl.warm_up import numba_cache_is_cold, warm_up_cores
     if numba_cache_is_cold():
         warm_up_cores()
+
+
+def float_indicator_diffs(sitl: dict, ref: dict) -> dict:
+    """{indicator: relative difference} of every float indicator of ``ref`` (the runner's) in
+    ``sitl`` (the SITL's indicators.json)."""
+    return {k: abs(sitl[k] - v) / max(abs(v), 1e-300) for k, v in ref.items()
+            if isinstance(v, float) and k in sitl}

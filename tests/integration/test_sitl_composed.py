@@ -3,7 +3,8 @@ composition): each formation node runs inside its vehicle's autopilot process (t
 the simulator and two autopilots), the same component and messages as the separate nodes, the
 vehicles' traffic (Agent 1's Estimate, Reference, L1 share and Setpoint; Agent 2's Estimate) on
 Zenoh with the run's credentials and ACL. The in-process runner gives the reference numbers, as
-for the separate nodes (test_sitl_run.py, test_sitl_faults.py).
+for the separate nodes (test_sitl_run.py, test_sitl_faults.py, which also flies its forged
+sample with the nodes composed).
 """
 from __future__ import annotations
 
@@ -18,18 +19,13 @@ import pytest
 from ground_station.inprocess.runner import run
 from ground_station.reports.timeseries import SLICES
 from ground_station.scenario import load_scenario
-from tests.integration.conftest import short_scenario
+from tests.integration.conftest import float_indicator_diffs, short_scenario
 
 pytestmark = pytest.mark.integration
 
 STARTUP_S = 60.0  # s, generous: a busy machine
 REL_TOL = 1e-9  # issue 6: the SITL's indicators equal the runner's (measured 0: bit-identical states)
 COMPOSED = ("--formation", "composed")
-FORGE = (1.0, 2, (0.0, -40.0, 0.0))  # t [s], agent, offset [m]: Agent 2 40 m off (> 1.98 L = 29.7 m)
-
-
-def _rel(sitl: dict, ref: dict) -> dict:
-    return {k: abs(sitl[k] - v) / max(abs(v), 1e-300) for k, v in ref.items() if isinstance(v, float) and k in sitl}
 
 
 def test_composed_tc1_equals_slung_run(sitl, tmp_path):
@@ -50,7 +46,7 @@ def test_composed_tc1_equals_slung_run(sitl, tmp_path):
     assert json.loads((r.out / "zenoh" / "zenoh_auth.json").read_text())["composed"] is True
     ind = json.loads((r.out / "indicators.json").read_text())
     ref = run(load_scenario(str(scen)), "l1", 1)
-    diffs = _rel(ind, ref.indicators)
+    diffs = float_indicator_diffs(ind, ref.indicators)
     worst = max(diffs, key=diffs.get)
     assert len(diffs) >= 9 and diffs[worst] <= REL_TOL, f"{worst}: sitl {ind[worst]!r} vs run {ref.indicators[worst]!r}"
     ts = np.loadtxt(r.out / "timeseries.csv", delimiter=",", skiprows=1)
@@ -64,35 +60,6 @@ def test_composed_tc1_equals_slung_run(sitl, tmp_path):
     summary = json.loads((r.out / "sim" / "simulator_summary.json").read_text())
     print(f"\ncomposed tc1: lockstep {summary['wall_s']:.1f} s ({summary['real_time_factor']:.2f}x real time); "
           f"worst indicator {worst} {diffs[worst]:.1e}")
-
-
-def test_composed_forged_sample_falls_back_as_slung_run(sitl, tmp_path):
-    """The forged sample of test_sitl_faults.py with the nodes composed (the fault-injection
-    options reach the node inside its autopilot): both vehicles at level no_swing from 1.00 s
-    for 100 steps and back, the fallbacks counted as ``slung run`` counts them, every float
-    indicator within 1e-9, the autopilots' STATUSTEXTs in events.txt, exit 0 degraded."""
-    scen = short_scenario(tmp_path, "tc1", 3.0, "forgedc")
-    t, agent, off = FORGE
-    forge = ["--forge-estimate", str(t), str(agent), *map(str, off)]
-    env = {"SLUNG_SITL_EXTRA_ARGS": json.dumps({"formation1": forge, "formation2": forge})}
-    r = sitl(scen, "forgedc", extra_cli=COMPOSED, env_extra=env)
-    assert r.wait(STARTUP_S + 90.0) == 0, r.stderr()[-3000:]
-    r.assert_clean()
-    ind = json.loads((r.out / "indicators.json").read_text())
-    ref = run(load_scenario(str(scen)), "l1", 1, forge=FORGE).indicators
-    assert ind["degraded"] is True and ind["fallbacks"] == ref["fallbacks"], (ind["fallbacks"], ref["fallbacks"])
-    for v in ("vehicle1", "vehicle2"):
-        assert ind["fallbacks"][v]["entered"]["no_swing"] == 1 and ind["fallbacks"][v]["recoveries"] == 1
-        assert ind["fallbacks"][v]["steps"]["no_swing"] == 100
-    diffs = _rel(ind, ref)
-    worst = max(diffs, key=diffs.get)
-    assert len(diffs) >= 9 and diffs[worst] <= REL_TOL, f"{worst}: sitl {ind[worst]!r} vs run {ref[worst]!r}"
-    events = (r.out / "events.txt").read_text()
-    for v in (1, 2):
-        assert f"vehicle {v} STATUSTEXT WARNING: formation fallback: swing feedback dropped" in events, events
-        assert f"vehicle {v} STATUSTEXT INFO: formation: swing feedback back" in events, events
-    assert "falls back to no_swing (from nominal): swing estimator" in r.log("autopilot1")
-    assert "Traceback" not in r.stderr()
 
 
 def test_composed_share_cut_agent2_falls_back_and_recovers(sitl, tmp_path):

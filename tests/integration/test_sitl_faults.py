@@ -11,7 +11,6 @@ import json
 import os
 import signal
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +18,7 @@ import pytest
 from ground_station.inprocess.runner import run
 from ground_station.reports.timeseries import SLICES
 from ground_station.scenario import load_scenario
-from tests.integration.conftest import short_scenario
+from tests.integration.conftest import float_indicator_diffs, short_scenario
 
 pytestmark = pytest.mark.integration
 
@@ -28,24 +27,22 @@ REL_TOL = 1e-9  # issue 6: the SITL's indicators equal the runner's (measured 0:
 FORGE = (1.0, 2, (0.0, -40.0, 0.0))  # t [s], agent, offset [m]: Agent 2 40 m off (> 1.98 L = 29.7 m)
 
 
-def _floats_equal(sitl: dict, ref: dict) -> dict:
-    """{indicator: relative difference} of every float indicator of ``ref`` in ``sitl``."""
-    return {k: abs(sitl[k] - v) / max(abs(v), 1e-300) for k, v in ref.items()
-            if isinstance(v, float) and k in sitl}
-
-
-def test_forged_sample_flies_on_degraded_and_equals_slung_run(sitl, tmp_path):
+@pytest.mark.parametrize("formation", ["separate", "composed"])
+def test_forged_sample_flies_on_degraded_and_equals_slung_run(sitl, tmp_path, formation):
     """One forged sample (both nodes' --forge-estimate, the runner's forge): the swing estimate
     leaves its domain at t = 1.00 s, both vehicles fly without the swing feedback for the 1 s
     hysteresis (fallback.RECOVER_S) and recover at 2.00 s; the run ends 0 as degraded with the
     fallbacks counted exactly as ``slung run`` counts them (1 entry, 1 recovery, 100 steps per
     vehicle), every float indicator within 1e-9 of the runner's, and each autopilot's
-    STATUSTEXT of the fallback and of the recovery in events.txt."""
-    scen = short_scenario(tmp_path, "tc1", 3.0, "forged")
+    STATUSTEXT of the fallback and of the recovery in events.txt. The same with the nodes composed
+    into their autopilots (``--formation composed``, issue 15: the fault-injection options reach
+    the node inside its autopilot, which logs its lines)."""
+    name = "forged" if formation == "separate" else "forgedc"
+    scen = short_scenario(tmp_path, "tc1", 3.0, name)
     t, agent, off = FORGE
     forge = ["--forge-estimate", str(t), str(agent), *map(str, off)]
     env = {"SLUNG_SITL_EXTRA_ARGS": json.dumps({"formation1": forge, "formation2": forge})}
-    r = sitl(scen, "forged", env_extra=env)
+    r = sitl(scen, name, extra_cli=("--formation", formation), env_extra=env)
     assert r.wait(STARTUP_S + 90.0) == 0, r.stderr()[-3000:]
     r.assert_clean()
     ind = json.loads((r.out / "indicators.json").read_text())
@@ -54,15 +51,17 @@ def test_forged_sample_flies_on_degraded_and_equals_slung_run(sitl, tmp_path):
     for v in ("vehicle1", "vehicle2"):
         assert ind["fallbacks"][v]["entered"]["no_swing"] == 1 and ind["fallbacks"][v]["recoveries"] == 1
         assert ind["fallbacks"][v]["steps"]["no_swing"] == 100
-    diffs = _floats_equal(ind, ref)
+    diffs = float_indicator_diffs(ind, ref)
     worst = max(diffs, key=diffs.get)
     assert len(diffs) >= 9 and diffs[worst] <= REL_TOL, f"{worst}: sitl {ind[worst]!r} vs run {ref[worst]!r}"
     events = (r.out / "events.txt").read_text()
     for v in (1, 2):
-        assert f"vehicle {v} formation falls back to no_swing" in events, events
+        if formation == "separate":  # the launcher's line from the separate node's log
+            assert f"vehicle {v} formation falls back to no_swing" in events, events
         assert f"vehicle {v} STATUSTEXT WARNING: formation fallback: swing feedback dropped" in events, events
         assert f"vehicle {v} STATUSTEXT INFO: formation: swing feedback back" in events, events
-    assert "falls back to no_swing (from nominal): swing estimator" in r.log("formation1")
+    assert "falls back to no_swing (from nominal): swing estimator" in r.log(
+        "formation1" if formation == "separate" else "autopilot1")
     assert "Traceback" not in r.stderr()
 
 
@@ -81,7 +80,7 @@ def test_motor_off_injected_over_mavlink_flies_on(sitl, tmp_path):
     r.assert_clean()
     ind = json.loads((r.out / "indicators.json").read_text())
     ref = run(load_scenario(str(scen)), "l1", 1).indicators
-    diffs = _floats_equal(ind, ref)
+    diffs = float_indicator_diffs(ind, ref)
     worst = max(diffs, key=diffs.get)
     assert diffs[worst] <= REL_TOL, f"{worst}: sitl {ind[worst]!r} vs run {ref[worst]!r}"
     assert ind["degraded"] is ref["degraded"] is False and ind["fallbacks"] == ref["fallbacks"]

@@ -20,16 +20,13 @@ import pytest
 from ground_station.inprocess.runner import run
 from ground_station.scenario import load_scenario
 from ground_station.reports.timeseries import SLICES
+from tests.integration.conftest import float_indicator_diffs
 
 pytestmark = pytest.mark.integration
 
 REL_TOL = 1e-9  # issue 6: the SITL's indicators equal the in-process runner's to 1e-9 relative
 STARTUP_S = 60.0  # s, generous: the first start may compile or load numba caches on a busy machine
 DURATION_S = 3.0  # s of tc1: hover start and the first 3 s of leg 1 (gust only from 5.5 s)
-
-
-def _rel(a: float, b: float) -> float:
-    return abs(a - b) / max(abs(b), 1e-300)
 
 
 @pytest.mark.parametrize("base", ["tc1", "tc2"])
@@ -72,7 +69,7 @@ def test_scenario_end_to_end_equals_slung_run(sitl, tmp_path, base):
     assert (out / "zenoh" / "zenoh_auth.json").stat().st_mode & 0o777 == 0o600
     sitl_ind = json.loads((out / "indicators.json").read_text())
     ref = run(load_scenario(str(scen)), "l1", 1)
-    diffs = {k: _rel(sitl_ind[k], v) for k, v in ref.indicators.items() if isinstance(v, float) and k in sitl_ind}
+    diffs = float_indicator_diffs(sitl_ind, ref.indicators)
     assert len(diffs) >= 9  # t_m, e_p_av, e_v_av, e_p_max, e_v_max, E_prop, two per-agent, power ratio, mean power
     worst = max(diffs, key=diffs.get)
     assert diffs[worst] <= REL_TOL, f"{worst}: sitl {sitl_ind[worst]!r} vs run {ref.indicators[worst]!r}"
