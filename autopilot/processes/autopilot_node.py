@@ -289,6 +289,7 @@ class Node:
         self.reference = (self.start_reference.copy(), np.zeros(3))
         self.hil: HilClient | None = None
         self.last_reference: bytes | None = None  # Agent 1: this step's Reference
+        self.last_reference_msg: Reference | None = None  # the same as a message (the flight log's)
         self.mission_payload_kg = 0.0  # kg, the last payload-mass item that fired (Reference.payload_mass_kg)
         self.agent2_estimates = None  # Agent 1 with MIS_ACC_MODE 2: Agent 2's Estimates
         self.agent2_position = self.start_reference - self.slot  # Agent 2's start slot until one came
@@ -640,8 +641,9 @@ class Node:
             self.reference = (r, v)
         r, v = self.reference
         current = self.mission.current_seq if self.mission is not None and not self.mode_run else -1
-        self.last_reference = Reference(t_us, r, v, jump, index, finished, self.seq, self.mission_payload_kg,
-                                        current, *self.reached).encode()
+        self.last_reference_msg = Reference(t_us, r, v, jump, index, finished, self.seq, self.mission_payload_kg,
+                                            current, *self.reached)
+        self.last_reference = self.last_reference_msg.encode()
 
     def _follow_progress(self, t_us: int) -> None:
         """Vehicle 2: report the formation's mission progress as vehicle 1 runs it (the Reference

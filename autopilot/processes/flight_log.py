@@ -49,7 +49,6 @@ import numpy as np
 from autopilot.control.rate_control import D_QSP, D_RATESP, D_THRUST
 from contract.frames import quat_to_euler
 from autopilot.processes.formation_msgs import MSGS as FORMATION_MSGS
-from autopilot.protocols.messages import Reference
 from contract.output_budget import Rotation, limit_from_env, part_bytes
 from contract.ulog import ULogWriter, msg_constants, msg_fields
 
@@ -192,9 +191,8 @@ class FlightLog:
                                                int(sp.mode), hold))
             self._write("formation_l1_estimate", (t, ts, *np.asarray(sp.l1_accel).tolist()))
             self._write("formation_swing_estimate", (t, ts, *np.asarray(sp.swing).tolist()))
-        raw = getattr(node, "last_reference", None)
-        if "formation_reference" in self._id and raw is not None:
-            ref = Reference.decode(raw)
+        ref = getattr(node, "last_reference_msg", None)  # the Reference the node encoded this step
+        if "formation_reference" in self._id and ref is not None:
             self._write("formation_reference", (t, int(ref.time_usec), *ref.position.tolist(),
                                                 *ref.velocity.tolist(), *ref.jump.tolist(),
                                                 float(ref.payload_mass_kg), int(ref.mission_index),
